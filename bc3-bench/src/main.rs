@@ -1,0 +1,68 @@
+//! `bc3-bench`: the command users run. Subcommands: `demo` (an env with random actions),
+//! `replay` (debug an env from a given state), `bench env` (env steps/s).
+
+mod bench_env;
+mod demo;
+mod replay;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// bc3: Bagged Critic for Continuous Control, and the baselines it is compared with.
+#[derive(Debug, Parser)]
+#[command(name = "bc3-bench", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Runs episodes of an environment with uniformly random actions and prints their returns.
+    Demo(demo::DemoArgs),
+    /// Replays actions from a given state and writes what each step returned.
+    Replay {
+        /// Environment id, e.g. Hopper-v5.
+        #[arg(long)]
+        env: String,
+        /// `{"qpos": [...], "qvel": [...]}` set after reset, as Gymnasium's `set_state` does.
+        #[arg(long)]
+        state: PathBuf,
+        /// `[[a0...], [a1...], ...]`.
+        #[arg(long)]
+        actions: PathBuf,
+        /// Output `{"steps": [{"obs", "reward", "terminated", "truncated", "info"}, ...]}`.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Speed benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Env steps/s per task with random actions, single thread, against the bare `mj_step`
+    /// cost and (if a Python with Gymnasium is given) Gymnasium itself.
+    Env(bench_env::BenchEnvArgs),
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo(args) => demo::run(&args),
+        Command::Replay {
+            env,
+            state,
+            actions,
+            out,
+        } => replay::run(&env, &state, &actions, &out),
+        Command::Bench {
+            what: BenchCommand::Env(args),
+        } => bench_env::run(&args),
+    }
+}

@@ -1,0 +1,100 @@
+//! `replay`: reset, set a given state as Gymnasium's `set_state` does, replay actions, and write
+//! every step's result (stopping after the first terminated or truncated step).
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use bc3_core::Env;
+use bc3_envs::{EnvOptions, make};
+use serde::{Deserialize, Serialize};
+
+/// `state.json`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StateFile {
+    qpos: Vec<f64>,
+    qvel: Vec<f64>,
+}
+
+/// One entry of `traj.json`'s `steps`.
+#[derive(Debug, Serialize)]
+struct StepRecord {
+    obs: Vec<f64>,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    info: BTreeMap<&'static str, f64>,
+}
+
+/// `traj.json`.
+#[derive(Debug, Serialize)]
+struct Trajectory {
+    steps: Vec<StepRecord>,
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path, what: &str) -> Result<T> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading {what} file {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{what} file {} is not valid: expected {}",
+            path.display(),
+            match what {
+                "state" => r#"{"qpos": [...], "qvel": [...]}"#,
+                _ => "[[a0, a1, ...], ...]",
+            }
+        )
+    })
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(
+        ".{}.tmp",
+        path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
+    ));
+    fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// Runs the replay.
+pub fn run(env_id: &str, state: &Path, actions: &Path, out: &Path) -> Result<()> {
+    let state: StateFile = read_json(state, "state")?;
+    let actions: Vec<Vec<f32>> = read_json(actions, "actions")?;
+    let mut env = make(env_id, &EnvOptions::default())?;
+    let act_dim = env.action_space().dim();
+    if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| a.len() != act_dim) {
+        bail!("action {i} has {} values but {env_id} takes {act_dim}", a.len());
+    }
+    env.reset(Some(0));
+    env.set_qpos_qvel(&state.qpos, &state.qvel)
+        .context("setting the state from the state file")?;
+    let mut steps = Vec::with_capacity(actions.len());
+    for a in &actions {
+        let s = env.step(a)?;
+        let done = s.done();
+        steps.push(StepRecord {
+            obs: s.obs,
+            reward: s.reward,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            info: s.info.into_iter().collect(),
+        });
+        if done {
+            break;
+        }
+    }
+    let n = steps.len();
+    write_atomic(out, &serde_json::to_vec_pretty(&Trajectory { steps })?)?;
+    println!(
+        "{env_id}: {n} of {} actions replayed, written to {}",
+        actions.len(),
+        out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,165 @@
+//! The critic ensemble as ONE vmapped network: every layer holds the K members' weights stacked
+//! (`[K, in, out]`) and runs all members in one batched matmul.
+
+use burn::module::{Module, Param};
+use burn::tensor::{Device, Distribution, Tensor};
+
+use crate::activation::Activation;
+
+/// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.
+#[derive(Module, Debug)]
+pub struct EnsembleLinear {
+    /// `[K, in, out]`.
+    pub weight: Param<Tensor<3>>,
+    /// `[K, 1, out]`.
+    pub bias: Param<Tensor<3>>,
+}
+
+impl EnsembleLinear {
+    /// K members, each initialised independently like a torch `nn.Linear`: weight and bias
+    /// from U(-1/sqrt(in), 1/sqrt(in)).
+    pub fn new(members: usize, d_in: usize, d_out: usize, device: &Device) -> Self {
+        let bound = 1.0 / (d_in as f64).sqrt();
+        let dist = Distribution::Uniform(-bound, bound);
+        Self {
+            weight: Param::from_tensor(Tensor::random([members, d_in, d_out], dist, device)),
+            bias: Param::from_tensor(Tensor::random([members, 1, d_out], dist, device)),
+        }
+    }
+
+    /// Builds the layer from given stacked weights `[K, in, out]` and biases `[K, 1, out]`.
+    pub fn from_tensors(weight: Tensor<3>, bias: Tensor<3>) -> Self {
+        let [k, _, out] = weight.dims();
+        assert_eq!(bias.dims(), [k, 1, out], "bias must be [K, 1, out]");
+        Self {
+            weight: Param::from_tensor(weight),
+            bias: Param::from_tensor(bias),
+        }
+    }
+
+    /// Number of members K.
+    pub fn members(&self) -> usize {
+        self.weight.dims()[0]
+    }
+
+    /// Input width.
+    pub fn d_in(&self) -> usize {
+        self.weight.dims()[1]
+    }
+
+    /// Output width.
+    pub fn d_out(&self) -> usize {
+        self.weight.dims()[2]
+    }
+
+    /// Member k on `x[k]`: `[K, N, in] -> [K, N, out]`, one batched matmul.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        x.matmul(self.weight.val()) + self.bias.val()
+    }
+
+    /// Every member on the same `x`: `[N, in] -> [K, N, out]`. The input is broadcast as
+    /// `[1, N, in]` against the `[K, in, out]` weights, so it is never copied K times.
+    pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
+        x.unsqueeze::<3>().matmul(self.weight.val()) + self.bias.val()
+    }
+}
+
+/// Shape of a critic ensemble: K Q-networks `(obs, act) -> R` with the same layer sizes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CriticEnsembleConfig {
+    /// Number of members K (DDPG 1, SAC/TD3 2, BC3 5).
+    pub members: usize,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Hidden layer widths (paper: `[256, 256]`).
+    pub hidden: Vec<usize>,
+    /// Hidden nonlinearity (paper: ReLU).
+    pub activation: Activation,
+}
+
+impl CriticEnsembleConfig {
+    /// K critics with the paper's 2 x 256 ReLU layers.
+    pub fn new(members: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            members,
+            obs_dim,
+            act_dim,
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+        }
+    }
+
+    /// Sets the hidden widths.
+    pub fn with_hidden(mut self, hidden: Vec<usize>) -> Self {
+        self.hidden = hidden;
+        self
+    }
+
+    /// Initialises the ensemble on `device`, every member independently.
+    pub fn init(&self, device: &Device) -> CriticEnsemble {
+        assert!(self.members >= 1, "a critic ensemble needs at least one member");
+        let mut widths = vec![self.obs_dim + self.act_dim];
+        widths.extend(&self.hidden);
+        widths.push(1);
+        let layers = widths
+            .windows(2)
+            .map(|w| EnsembleLinear::new(self.members, w[0], w[1], device))
+            .collect();
+        CriticEnsemble {
+            layers,
+            activation: self.activation,
+        }
+    }
+}
+
+/// K Q-networks `Q_k(s, a)` as one stacked-weight module.
+#[derive(Module, Debug)]
+pub struct CriticEnsemble {
+    /// Input layer, hidden layers and the `[K, hidden, 1]` head.
+    pub layers: Vec<EnsembleLinear>,
+    /// Nonlinearity between layers.
+    #[module(skip)]
+    pub activation: Activation,
+}
+
+impl CriticEnsemble {
+    /// Number of members K.
+    pub fn members(&self) -> usize {
+        self.layers[0].members()
+    }
+
+    /// Runs the layers after the first on `[K, N, h]`, returning `[K, N]`.
+    fn tail(&self, mut h: Tensor<3>) -> Tensor<2> {
+        for layer in &self.layers[1..] {
+            h = layer.forward(self.activation.apply(h));
+        }
+        h.squeeze_dim::<2>(2)
+    }
+
+    /// (a) Per-member batches: member k evaluates `(obs[k], act[k])`.
+    /// obs `[K, N, obs_dim]`, act `[K, N, act_dim]` -> `[K, N]`.
+    pub fn forward(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<2> {
+        let x = Tensor::cat(vec![obs, act], 2);
+        self.tail(self.layers[0].forward(x))
+    }
+
+    /// (b) One shared batch for all members.
+    /// obs `[N, obs_dim]`, act `[N, act_dim]` -> `[K, N]`.
+    pub fn forward_shared(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
+        let x = Tensor::cat(vec![obs, act], 1);
+        self.tail(self.layers[0].forward_shared(x))
+    }
+
+    /// (c) All K members on all K*N samples of K per-member batches (BC3's target: every target
+    /// critic on every member's next states). obs `[B, N, obs_dim]`, act `[B, N, act_dim]` ->
+    /// `[K, B, N]` (member, batch, sample).
+    pub fn forward_all(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
+        let [b, n, _] = obs.dims();
+        let x = Tensor::cat(vec![obs, act], 2);
+        let d = x.dims()[2];
+        let q = self.tail(self.layers[0].forward_shared(x.reshape([b * n, d])));
+        q.reshape([self.members(), b, n])
+    }
+}

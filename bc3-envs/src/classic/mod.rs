@@ -1,0 +1,5 @@
+//! Classic-control tasks in pure Rust (fast tests that need no MuJoCo).
+
+pub mod pendulum;
+
+pub use pendulum::Pendulum;

@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# Fetches the MuJoCo 3.17.0 runtime (PyPI `mujoco` wheel) and Gymnasium's v5 model XMLs
+# (PyPI `gymnasium` wheel) into .deps/, verified by SHA-256. Idempotent: a second run is a no-op.
+#   scripts/bootstrap.sh          runtime + XMLs (what building and testing need)
+#   scripts/bootstrap.sh --venv   also .deps/venv with gymnasium + mujoco from the same wheels
+#                                 (to regenerate the parity fixtures: tests/fixtures/record_gymnasium.py)
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+deps="$root/.deps"
+wheels="$deps/wheels"
+
+MUJOCO_VERSION=3.17.0
+MUJOCO_WHEEL="mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl"
+MUJOCO_SHA256="d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874"
+GYM_VERSION=1.4.0
+GYM_WHEEL="gymnasium-1.4.0-py3-none-any.whl"
+GYM_SHA256="1cb947c59e7c72d8eabb2c2274c00cd20948e69f8452a9ef4092223be24fdf0e"
+STAMP="$deps/.bootstrap-$MUJOCO_VERSION-$GYM_VERSION"
+
+die() { printf 'bootstrap: error: %s\n' "$*" >&2; exit 1; }
+say() { printf 'bootstrap: %s\n' "$*" >&2; }
+
+want_venv=0
+for arg in "$@"; do
+  case "$arg" in
+    --venv) want_venv=1 ;;
+    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
+    *) die "unknown option '$arg' (known: --venv)" ;;
+  esac
+done
+
+[ "$(uname -s)-$(uname -m)" = "Linux-x86_64" ] \
+  || die "only Linux x86_64 is supported by the pinned MuJoCo wheel (this is $(uname -s)-$(uname -m))"
+command -v python3 >/dev/null 2>&1 \
+  || die "python3 not found: install Python 3 with pip (Debian: apt-get install python3 python3-pip python3-venv)"
+python3 -m pip --version >/dev/null 2>&1 \
+  || die "python3 has no pip: install it (Debian: apt-get install python3-pip) and run this again"
+
+sha_ok() { [ -f "$1" ] && [ "$(sha256sum "$1" | cut -d' ' -f1)" = "$2" ]; }
+
+fetch() { # name==version wheel-file sha256 [platform args...]
+  local spec="$1" file="$2" sha="$3"; shift 3
+  if sha_ok "$wheels/$file" "$sha"; then return 0; fi
+  say "downloading $spec"
+  mkdir -p "$wheels"
+  python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+      "$@" -d "$wheels" "$spec" \
+    || die "pip could not download $spec: check that PyPI is reachable (pip config, proxy) and run this again"
+  [ -f "$wheels/$file" ] || die "pip downloaded $spec but not the expected file $file"
+  sha_ok "$wheels/$file" "$sha" || {
+    rm -f "$wheels/$file"
+    die "checksum mismatch for $file (expected $sha): the download was removed; run this again, and if it persists the package on PyPI changed"
+  }
+}
+
+if [ ! -f "$STAMP" ] || [ ! -e "$deps/mujoco/lib/libmujoco.so" ] || [ ! -f "$deps/gymnasium/assets/hopper.xml" ]; then
+  fetch "mujoco==$MUJOCO_VERSION" "$MUJOCO_WHEEL" "$MUJOCO_SHA256" \
+    --python-version 3.11 --implementation cp --abi cp311 --platform manylinux_2_28_x86_64
+  fetch "gymnasium==$GYM_VERSION" "$GYM_WHEEL" "$GYM_SHA256"
+  rm -rf "$deps/mujoco" "$deps/gymnasium"
+  mkdir -p "$deps/mujoco/lib" "$deps/gymnasium/assets"
+  python3 - "$wheels/$MUJOCO_WHEEL" "$wheels/$GYM_WHEEL" "$deps" <<'PY'
+import sys, zipfile, pathlib
+mj, gym, deps = sys.argv[1], sys.argv[2], pathlib.Path(sys.argv[3])
+with zipfile.ZipFile(mj) as z:
+    (deps / "mujoco/lib/libmujoco.so.3.17.0").write_bytes(z.read("mujoco/libmujoco.so.3.17.0"))
+with zipfile.ZipFile(gym) as z:
+    n = 0
+    for name in z.namelist():
+        if name.startswith("gymnasium/envs/mujoco/assets/") and name.endswith(".xml"):
+            (deps / "gymnasium/assets" / pathlib.Path(name).name).write_bytes(z.read(name))
+            n += 1
+    assert n >= 10, f"only {n} XMLs in {gym}"
+PY
+  ln -sf libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so"
+  touch "$STAMP"
+  say "MuJoCo $MUJOCO_VERSION in .deps/mujoco/lib, Gymnasium $GYM_VERSION XMLs in .deps/gymnasium/assets"
+fi
+
+if [ "$want_venv" = 1 ] && [ ! -x "$deps/venv/bin/python" -o ! -f "$deps/venv/.ok" ]; then
+  say "creating .deps/venv (gymnasium $GYM_VERSION, mujoco $MUJOCO_VERSION)"
+  python3 -m venv "$deps/venv" || die "python3 -m venv failed: install venv support (Debian: apt-get install python3-venv)"
+  py_tag="$("$deps/venv/bin/python" -c 'import sys; print(f"cp{sys.version_info[0]}{sys.version_info[1]}")')"
+  if [ "$py_tag" = cp311 ]; then mj_req="$wheels/$MUJOCO_WHEEL"; else mj_req="mujoco==$MUJOCO_VERSION"; fi
+  "$deps/venv/bin/pip" install --quiet --disable-pip-version-check "$wheels/$GYM_WHEEL" "$mj_req" numpy imageio packaging \
+    || die "pip install into .deps/venv failed: check PyPI access and run this again"
+  touch "$deps/venv/.ok"
+fi
