@@ -50,45 +50,53 @@ fn action_pool(env: &dyn Env) -> Vec<Vec<f32>> {
         .collect()
 }
 
-/// Median env steps/s, and the step indices at which episodes were reset (so the physics-only
-/// loop can reset at the same points and simulate comparable states).
-fn bench_env(id: &str, steps: usize, repeats: usize) -> Result<(f64, Vec<Vec<usize>>)> {
+/// Where one timed repeat started and where it reset: the integration state after each reset
+/// and the step index after which it happened.
+struct Episodes {
+    start: Vec<f64>,
+    resets: Vec<(usize, Vec<f64>)>,
+}
+
+/// Median env steps/s, and each repeat's episode starts, so that the physics-only loop can
+/// simulate exactly the same trajectories.
+fn bench_env(id: &str, steps: usize, repeats: usize) -> Result<(f64, Vec<Episodes>)> {
     let mut env = make(id, &EnvOptions::default())?;
     let pool = action_pool(env.as_ref());
     env.reset(Some(0));
     let mut rates = Vec::new();
-    let mut resets = Vec::new();
+    let mut episodes = Vec::new();
     for _ in 0..repeats {
-        let mut at = Vec::new();
+        let mut ep = Episodes { start: env.snapshot().physics, resets: Vec::new() };
         let t0 = Instant::now();
         for i in 0..steps {
             if env.step(&pool[i % pool.len()])?.done() {
                 env.reset(None);
-                at.push(i);
+                // One snapshot per episode (~0.3 us), far below the timer's noise.
+                ep.resets.push((i, env.snapshot().physics));
             }
         }
         rates.push(steps as f64 / t0.elapsed().as_secs_f64());
-        resets.push(at);
+        episodes.push(ep);
     }
-    Ok((median(rates), resets))
+    Ok((median(rates), episodes))
 }
 
-/// Median steps/s of `frame_skip` x `mj_step` alone over the same actions and reset points.
-fn bench_physics(id: &'static str, steps: usize, resets: &[Vec<usize>]) -> Result<f64> {
+/// Median steps/s of `frame_skip` x `mj_step` alone over the same actions from the same
+/// episode starts: the same trajectories the env loop simulated, without observations,
+/// rewards, `mj_rnePostConstraint` or resets' noise.
+fn bench_physics(id: &'static str, steps: usize, repeats: &[Episodes]) -> Result<f64> {
     let mut sim = load_sim(id, &EnvOptions::default())?;
     let env = make(id, &EnvOptions::default())?;
     let pool = action_pool(env.as_ref());
-    let (q0, v0) = (sim.init_qpos().to_vec(), sim.init_qvel().to_vec());
     let mut rates = Vec::new();
-    for at in resets {
-        let mut next = at.iter().peekable();
+    for ep in repeats {
+        sim.set_physics_state(&ep.start)?;
+        let mut next = ep.resets.iter().peekable();
         let t0 = Instant::now();
         for i in 0..steps {
             sim.step_physics(&pool[i % pool.len()]);
-            if next.peek() == Some(&&i) {
-                next.next();
-                sim.reset_data();
-                sim.set_state(&q0, &v0)?;
+            if let Some((_, state)) = next.next_if(|(at, _)| *at == i) {
+                sim.set_physics_state(state)?;
             }
         }
         rates.push(steps as f64 / t0.elapsed().as_secs_f64());
