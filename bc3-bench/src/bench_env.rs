@@ -66,7 +66,10 @@ fn bench_env(id: &str, steps: usize, repeats: usize) -> Result<(f64, Vec<Episode
     let mut rates = Vec::new();
     let mut episodes = Vec::new();
     for _ in 0..repeats {
-        let mut ep = Episodes { start: env.snapshot().physics, resets: Vec::new() };
+        let mut ep = Episodes {
+            start: env.snapshot().physics,
+            resets: Vec::new(),
+        };
         let t0 = Instant::now();
         for i in 0..steps {
             if env.step(&pool[i % pool.len()])?.done() {

@@ -24,7 +24,11 @@ fn replay_reproduces_gymnasium_and_stops_at_termination() {
     let state = dir.join("state.json");
     let actions = dir.join("actions.json");
     let out = dir.join("traj.json");
-    std::fs::write(&state, serde_json::json!({"qpos": ep.qpos, "qvel": ep.qvel}).to_string()).unwrap();
+    std::fs::write(
+        &state,
+        serde_json::json!({"qpos": ep.qpos, "qvel": ep.qvel}).to_string(),
+    )
+    .unwrap();
     // Extra actions after the termination must not be replayed.
     let mut acts = ep.actions.clone();
     acts.extend(std::iter::repeat_n(vec![0.0f32; 3], 5));
@@ -49,7 +53,12 @@ fn replay_reproduces_gymnasium_and_stops_at_termination() {
         let obs: Vec<f64> = serde_json::from_value(got["obs"].clone()).unwrap();
         assert!(obs.iter().zip(&want.obs).all(|(g, w)| close(*g, *w, 1e-6, 1e-9)));
         assert!(close(got["reward"].as_f64().unwrap(), want.reward, 1e-6, 1e-9));
-        assert!(close(got["info"]["reward_forward"].as_f64().unwrap(), want.info["reward_forward"], 1e-6, 1e-9));
+        assert!(close(
+            got["info"]["reward_forward"].as_f64().unwrap(),
+            want.info["reward_forward"],
+            1e-6,
+            1e-9
+        ));
     }
     std::fs::remove_dir_all(dir).ok();
 }
@@ -86,7 +95,10 @@ fn replay_rejects_bad_input_with_clear_messages() {
 
     std::fs::write(&state, r#"{"qpos": [0, 1.25, 0, 0, 0, 0], "qvel": [0, 0, 0, 0, 0, 0]}"#).unwrap();
     let msg = run("Hoper-v5");
-    assert!(msg.contains("unknown environment 'Hoper-v5'") && msg.contains("Hopper-v5"), "{msg}");
+    assert!(
+        msg.contains("unknown environment 'Hoper-v5'") && msg.contains("Hopper-v5"),
+        "{msg}"
+    );
 
     std::fs::write(&actions, "[[0.0, 0.0]]").unwrap();
     let msg = run("Hopper-v5");

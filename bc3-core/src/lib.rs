@@ -1,13 +1,31 @@
 //! bc3-core: the data and tensor parts every bc3 crate shares. No I/O, no simulator.
 //!
-//! - [`env`]: the [`Env`] trait that every environment implements, its [`BoxSpace`]s, [`Step`]
-//!   results and restorable [`SimState`] snapshots.
+//! - [`env`]: the [`Env`] trait every environment implements, [`BoxSpace`], [`Step`], [`SimState`].
 //! - [`ensemble`]: the vmapped critic ensemble ([`CriticEnsemble`], stacked `[K, in, out]`).
+//! - [`actor`]: [`SquashedGaussianActor`] (SAC/BC3) and [`DeterministicActor`] (TD3/DDPG).
+//! - [`aggregate`]: the [`Aggregate`] trait and the built-in rules ([`AggregateRule`]).
+//! - [`replay`]: the [`ReplayBuffer`] with bagged sampling ([`BaggingMode`]).
+//! - [`polyak`]: soft and hard target updates for any module.
+//! - [`device`]: run-time backend choice by name.
+
+/// The burn version bc3 is built on, re-exported so users implement [`Aggregate`] against it.
+pub use burn;
 
 pub mod activation;
+pub mod actor;
+pub mod aggregate;
+pub mod device;
 pub mod ensemble;
 pub mod env;
+pub mod mlp;
+pub mod polyak;
+pub mod replay;
 
 pub use activation::Activation;
+pub use actor::{DeterministicActor, PolicySample, SquashedGaussianActor};
+pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
+pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
+pub use polyak::{hard_update, soft_update};
+pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};

@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task, control_cost, extend_clipped};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// Quadruped: obs `qpos[2:] ++ qvel ++ clip(cfrc_ext[1:], -1, 1)` (105).
 #[derive(Debug, Clone)]
@@ -55,9 +55,7 @@ impl Task for Ant {
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
         let s = self.reset_noise_scale;
-        let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-        let qvel = sim.normal_around(&sim.init_qvel().to_vec(), s);
-        sim.set_state(&qpos, &qvel)
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Normal(s))
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         out.extend_from_slice(&sim.data().qpos()[2..]);

@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task, control_cost};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// Planar cheetah: obs `qpos[1:] ++ qvel` (17), reward forward - ctrl, never terminates.
 #[derive(Debug, Clone)]
@@ -35,9 +35,7 @@ impl Task for HalfCheetah {
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
         let s = self.reset_noise_scale;
-        let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-        let qvel = sim.normal_around(&sim.init_qvel().to_vec(), s);
-        sim.set_state(&qpos, &qvel)
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Normal(s))
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         out.extend_from_slice(&sim.data().qpos()[1..]);

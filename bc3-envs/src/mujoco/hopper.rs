@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task, control_cost, extend_clipped};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// One-legged hopper: obs `qpos[1:] ++ clip(qvel, -10, 10)` (11), reward forward + healthy - ctrl.
 #[derive(Debug, Clone)]
@@ -51,9 +51,7 @@ impl Task for Hopper {
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
         let s = self.reset_noise_scale;
-        let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-        let qvel = sim.uniform_around(&sim.init_qvel().to_vec(), -s, s);
-        sim.set_state(&qpos, &qvel)
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         out.extend_from_slice(&sim.data().qpos()[1..]);

@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// 3-D humanoid: obs `qpos[2:] ++ qvel ++ cinert[1:] ++ cvel[1:] ++ qfrc_actuator[6:] ++
 /// cfrc_ext[1:]` (348); reward 1.25 * mass-centre dx/dt + 5 healthy - ctrl - contact.
@@ -66,9 +66,7 @@ pub(crate) fn sum_sq_cfrc_ext(sim: &MujocoSim) -> f64 {
 
 /// Uniform reset noise on qpos and qvel.
 pub(crate) fn uniform_reset(sim: &mut MujocoSim, s: f64) -> Result<(), EnvError> {
-    let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-    let qvel = sim.uniform_around(&sim.init_qvel().to_vec(), -s, s);
-    sim.set_state(&qpos, &qvel)
+    sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
 }
 
 impl Task for Humanoid {

@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task, extend_clipped};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// Cart with two poles: obs `qpos[:1] ++ sin(qpos[1:]) ++ cos(qpos[1:]) ++ clip(qvel) ++
 /// clip(qfrc_constraint)[:1]` (9); terminated when the tip's height `y <= 1`.
@@ -33,9 +33,7 @@ impl Task for InvertedDoublePendulum {
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
         let s = self.reset_noise_scale;
-        let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-        let qvel = sim.normal_around(&sim.init_qvel().to_vec(), s);
-        sim.set_state(&qpos, &qvel)
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Normal(s))
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         let d = sim.data();

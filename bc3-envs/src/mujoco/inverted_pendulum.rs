@@ -3,7 +3,7 @@
 use bc3_core::EnvError;
 
 use super::env::{Outcome, Task};
-use super::sim::MujocoSim;
+use super::sim::{MujocoSim, Noise};
 
 /// Cart-pole: obs `qpos ++ qvel` (4), reward 1 while `|angle| <= 0.2`.
 #[derive(Debug, Clone)]
@@ -29,9 +29,7 @@ impl Task for InvertedPendulum {
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
         let s = self.reset_noise_scale;
-        let qpos = sim.uniform_around(&sim.init_qpos().to_vec(), -s, s);
-        let qvel = sim.uniform_around(&sim.init_qvel().to_vec(), -s, s);
-        sim.set_state(&qpos, &qvel)
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         out.extend(sim.state_vector());

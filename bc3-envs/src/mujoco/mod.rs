@@ -20,5 +20,5 @@ pub use humanoid::Humanoid;
 pub use humanoid_standup::HumanoidStandup;
 pub use inverted_double_pendulum::InvertedDoublePendulum;
 pub use inverted_pendulum::InvertedPendulum;
-pub use sim::MujocoSim;
+pub use sim::{MujocoSim, Noise};
 pub use walker2d::Walker2d;

@@ -15,6 +15,15 @@ use rand_distr::StandardNormal;
 /// qpos/qvel/act/time copy alone lets Humanoid rollouts diverge).
 const STATE_SPEC: u32 = MjtState::mjSTATE_INTEGRATION as u32;
 
+/// Reset noise added to the initial state, per element.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Noise {
+    /// U(-scale, scale).
+    Uniform(f64),
+    /// scale * N(0, 1).
+    Normal(f64),
+}
+
 /// One loaded model with its data, as Gymnasium's `MujocoEnv` holds them.
 #[derive(Debug)]
 pub struct MujocoSim {
@@ -112,18 +121,22 @@ impl MujocoSim {
         Ok(())
     }
 
-    /// `init + U(low, high)` per element, NumPy's `uniform` formula.
-    pub fn uniform_around(&mut self, init: &[f64], low: f64, high: f64) -> Vec<f64> {
-        init.iter()
-            .map(|v| v + low + (high - low) * self.rng.random::<f64>())
-            .collect()
+    /// Gymnasium's `reset_model`: `set_state(init_qpos + qpos_noise, init_qvel + qvel_noise)`,
+    /// drawing the qpos noise first as Gymnasium does.
+    pub fn reset_with_noise(&mut self, qpos_noise: Noise, qvel_noise: Noise) -> Result<(), EnvError> {
+        let dq = self.noise(qpos_noise, self.init_qpos.len());
+        let dv = self.noise(qvel_noise, self.init_qvel.len());
+        let qpos: Vec<f64> = self.init_qpos.iter().zip(dq).map(|(a, b)| a + b).collect();
+        let qvel: Vec<f64> = self.init_qvel.iter().zip(dv).map(|(a, b)| a + b).collect();
+        self.set_state(&qpos, &qvel)
     }
 
-    /// `init + scale * N(0, 1)` per element.
-    pub fn normal_around(&mut self, init: &[f64], scale: f64) -> Vec<f64> {
-        init.iter()
-            .map(|v| v + scale * self.rng.sample::<f64, _>(StandardNormal))
-            .collect()
+    fn noise(&mut self, kind: Noise, n: usize) -> Vec<f64> {
+        match kind {
+            // NumPy's `uniform(low, high)` formula.
+            Noise::Uniform(s) => (0..n).map(|_| -s + 2.0 * s * self.rng.random::<f64>()).collect(),
+            Noise::Normal(s) => (0..n).map(|_| s * self.rng.sample::<f64, _>(StandardNormal)).collect(),
+        }
     }
 
     /// Gymnasium's `do_simulation`: `ctrl = action`, `frame_skip` x `mj_step`, then

@@ -1,0 +1,48 @@
+//! A user's own aggregation rule is a struct implementing `Aggregate`; it is used exactly where
+//! a built-in rule is, without touching bc3-core.
+
+use bc3_core::burn::tensor::{Device, Distribution, Tensor};
+use bc3_core::{Aggregate, AggregateCtx, AggregateRule, CriticEnsembleConfig};
+
+/// Optimistic-pessimistic mix: the second-smallest estimate.
+struct SecondLowest;
+
+impl Aggregate for SecondLowest {
+    fn aggregate(&self, q: Tensor<2>, _ctx: &mut AggregateCtx) -> Tensor<1> {
+        q.sort(0).narrow(0, 1, 1).squeeze_dim::<1>(0)
+    }
+    fn name(&self) -> String {
+        "second-lowest".into()
+    }
+}
+
+#[test]
+fn a_user_rule_plugs_in_beside_the_built_in_ones() {
+    let device = Device::flex();
+    let critics = CriticEnsembleConfig::new(5, 3, 1).with_hidden(vec![8]).init(&device);
+    let obs = Tensor::<2>::random([16, 3], Distribution::Normal(0.0, 1.0), &device);
+    let act = Tensor::<2>::random([16, 1], Distribution::Normal(0.0, 1.0), &device);
+    let q = critics.forward_shared(obs, act);
+    let rules: Vec<Box<dyn Aggregate>> = vec![
+        Box::new(SecondLowest),
+        Box::new("min".parse::<AggregateRule>().unwrap()),
+    ];
+    let mut ctx = AggregateCtx::new(0);
+    let values: Vec<Vec<f32>> = rules
+        .iter()
+        .map(|r| {
+            r.aggregate(q.clone(), &mut ctx)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        })
+        .collect();
+    let q = q.into_data().try_to_vec::<f32>().unwrap();
+    for n in 0..16 {
+        let mut column: Vec<f32> = (0..5).map(|k| q[k * 16 + n]).collect();
+        column.sort_by(f32::total_cmp);
+        assert_eq!(values[0][n], column[1], "second-lowest of sample {n}");
+        assert_eq!(values[1][n], column[0], "min of sample {n}");
+    }
+    assert_eq!(rules[0].name(), "second-lowest");
+}
