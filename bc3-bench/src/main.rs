@@ -1,6 +1,7 @@
 //! `bc3-bench`: the command users run. Subcommands: `demo` (an env with random actions),
-//! `replay` (debug an env from a given state), `bench env` (env steps/s).
+//! `replay` (debug an env from a given state), `bench env` (env steps/s), `bench ensemble` (critic ensemble speed).
 
+mod bench_ensemble;
 mod bench_env;
 mod demo;
 mod replay;
@@ -8,6 +9,11 @@ mod replay;
 use std::path::PathBuf;
 
 use anyhow::Result;
+
+/// mimalloc instead of glibc malloc: tensors of a few MB are otherwise mmap-ed and unmapped on
+/// every allocation, and the page faults cost the stacked ensemble ~20% of its update time.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::{Parser, Subcommand};
 
 /// bc3: Bagged Critic for Continuous Control, and the baselines it is compared with.
@@ -49,6 +55,8 @@ enum BenchCommand {
     /// Env steps/s per task with random actions, single thread, against the bare `mj_step`
     /// cost and (if a Python with Gymnasium is given) Gymnasium itself.
     Env(bench_env::BenchEnvArgs),
+    /// Forward + backward of the critic ensemble, stacked vs K separate MLPs.
+    Ensemble(bench_ensemble::BenchEnsembleArgs),
 }
 
 fn main() -> Result<()> {
@@ -64,5 +72,8 @@ fn main() -> Result<()> {
         Command::Bench {
             what: BenchCommand::Env(args),
         } => bench_env::run(&args),
+        Command::Bench {
+            what: BenchCommand::Ensemble(args),
+        } => bench_ensemble::run(&args),
     }
 }

@@ -1,0 +1,150 @@
+//! `bench ensemble`: forward + backward of the critic ensemble, stacked (one batched matmul per
+//! layer) against K separate MLPs, at K = 2, 5, 7 with Hopper and Humanoid input widths.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use bc3_core::burn::tensor::{Device, Distribution, Tensor};
+use bc3_core::mlp::Mlp;
+use bc3_core::{Activation, CriticEnsembleConfig, device_by_name};
+use clap::Args;
+
+/// Arguments of `bench ensemble`.
+#[derive(Debug, Args)]
+pub struct BenchEnsembleArgs {
+    /// Backends to measure.
+    #[arg(long, value_delimiter = ',', default_value = "flex,ndarray")]
+    devices: Vec<String>,
+    /// Ensemble sizes.
+    #[arg(long, value_delimiter = ',', default_value = "2,5,7")]
+    members: Vec<usize>,
+    /// Mini-batch size per member.
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    /// Timed iterations per repeat.
+    #[arg(long, default_value_t = 20)]
+    iters: usize,
+    /// Repeats; the median is reported.
+    #[arg(long, default_value_t = 7)]
+    repeats: usize,
+}
+
+/// (name, obs_dim, act_dim) of the measured shapes.
+const SHAPES: [(&str, usize, usize); 2] = [("Hopper", 11, 3), ("Humanoid", 348, 17)];
+const HIDDEN: usize = 256;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Milliseconds per call of `f`, over `iters` calls.
+fn once_ms(iters: usize, f: &mut impl FnMut()) -> f64 {
+    let t0 = Instant::now();
+    for _ in 0..iters {
+        f();
+    }
+    t0.elapsed().as_secs_f64() * 1e3 / iters as f64
+}
+
+/// Median milliseconds of one call of `f`.
+fn time_ms(iters: usize, repeats: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..3 {
+        f();
+    }
+    median((0..repeats).map(|_| once_ms(iters, &mut f)).collect())
+}
+
+/// Times `a` and `b` interleaved (a, b, a, b, ...) so that machine noise hits both alike:
+/// median ms of each and the median of the per-repeat ratios `b / a`.
+fn time_pair(iters: usize, repeats: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f64, f64) {
+    for _ in 0..3 {
+        a();
+        b();
+    }
+    let (mut ta, mut tb, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        let x = once_ms(iters, &mut a);
+        let y = once_ms(iters, &mut b);
+        ta.push(x);
+        tb.push(y);
+        ratio.push(y / x);
+    }
+    (median(ta), median(tb), median(ratio))
+}
+
+/// Multiply-adds x 2 of one forward pass of K critics on N samples each.
+fn forward_flops(k: usize, n: usize, d_in: usize) -> f64 {
+    2.0 * (k * n) as f64 * (d_in * HIDDEN + HIDDEN * HIDDEN + HIDDEN) as f64
+}
+
+fn random<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::random(shape, Distribution::Normal(0.0, 1.0), device)
+}
+
+/// Plain `[K*N, 256] x [256, 256]` matmul GFLOP/s: the backend's own ceiling for this size.
+fn matmul_ceiling(device: &Device, rows: usize, iters: usize, repeats: usize) -> f64 {
+    let device = device.clone().inner();
+    let a = random([rows, HIDDEN], &device);
+    let b = random([HIDDEN, HIDDEN], &device);
+    let ms = time_ms(iters, repeats, || {
+        let c = a.clone().matmul(b.clone());
+        let _ = c.into_data();
+    });
+    2.0 * (rows * HIDDEN * HIDDEN) as f64 / ms / 1e6
+}
+
+/// Runs the benchmark and prints its table.
+pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
+    println!(
+        "bench ensemble: forward + backward, batch {} per member, hidden 2 x {HIDDEN}, {} iters x {} repeats (median)",
+        args.batch, args.iters, args.repeats
+    );
+    println!(
+        "{:<8} {:<9} {:>2} {:>12} {:>13} {:>9} {:>14} {:>16}",
+        "device", "shape", "K", "stacked ms", "separate ms", "speedup", "stacked GF/s", "matmul ceiling"
+    );
+    for name in &args.devices {
+        let device = device_by_name(name)?;
+        for (shape, obs_dim, act_dim) in SHAPES {
+            for &k in &args.members {
+                let n = args.batch;
+                let obs = random([k, n, obs_dim], &device);
+                let act = random([k, n, act_dim], &device);
+                let stacked = CriticEnsembleConfig::new(k, obs_dim, act_dim).init(&device);
+                let separate: Vec<Mlp> = (0..k)
+                    .map(|_| Mlp::new(&[obs_dim + act_dim, HIDDEN, HIDDEN, 1], Activation::Relu, &device))
+                    .collect();
+                let obs_k: Vec<Tensor<2>> = (0..k)
+                    .map(|i| obs.clone().narrow(0, i, 1).reshape([n, obs_dim]))
+                    .collect();
+                let act_k: Vec<Tensor<2>> = (0..k)
+                    .map(|i| act.clone().narrow(0, i, 1).reshape([n, act_dim]))
+                    .collect();
+                let (stacked_ms, separate_ms, speedup) = time_pair(
+                    args.iters,
+                    args.repeats,
+                    || {
+                        let q = stacked.forward(obs.clone(), act.clone());
+                        let _grads = q.mean().backward();
+                    },
+                    || {
+                        let qs: Vec<Tensor<2>> = separate
+                            .iter()
+                            .zip(obs_k.iter().zip(&act_k))
+                            .map(|(m, (o, a))| m.forward(Tensor::cat(vec![o.clone(), a.clone()], 1)))
+                            .collect();
+                        let _grads = Tensor::cat(qs, 0).mean().backward();
+                    },
+                );
+                // Backward is about twice the forward's work (weight and input gradients).
+                let gflops = 3.0 * forward_flops(k, n, obs_dim + act_dim) / stacked_ms / 1e6;
+                let ceiling = matmul_ceiling(&device, k * n, args.iters, args.repeats);
+                println!(
+                    "{name:<8} {shape:<9} {k:>2} {stacked_ms:>12.3} {separate_ms:>13.3} {speedup:>8.2}x {gflops:>14.1} {ceiling:>11.1} GF/s"
+                );
+            }
+        }
+    }
+    Ok(())
+}
