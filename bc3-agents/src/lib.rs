@@ -1,2 +1,25 @@
 //! bc3-agents: learning on top of bc3-core. It depends on bc3-core only, never on concrete
 //! environments, so an agent trains on anything that implements [`bc3_core::Env`].
+//!
+//! - [`trainer`]: the ONE off-policy loop ([`train`]).
+//! - [`soft_ac`]: SAC and BC3 ([`SoftActorCritic`]); [`deterministic`]: TD3 and DDPG.
+//! - [`config`]: [`AgentConfig`] presets; [`builder`]: [`AgentBuilder`] (custom rules plug in).
+//! - [`events`]: typed events and the [`EventSink`] trait.
+
+pub mod agent;
+pub mod builder;
+pub mod config;
+pub mod critic;
+pub mod deterministic;
+pub mod events;
+pub mod noise;
+pub mod soft_ac;
+pub mod trainer;
+
+pub use agent::{Agent, UpdateMetrics};
+pub use builder::{AgentBuilder, ConfigError};
+pub use config::{ActorKind, AgentConfig, Temperature};
+pub use deterministic::DeterministicActorCritic;
+pub use events::{Event, EventSink, MemorySink};
+pub use soft_ac::SoftActorCritic;
+pub use trainer::{TrainError, TrainSummary, TrainerConfig, evaluate, train};

@@ -25,7 +25,7 @@ fn log_prob_matches_an_independent_f64_computation() {
         let (mean, log_std, eps) = (to_vec(mean), to_vec(log_std), to_vec(eps));
         let log_prob = to_vec(sample.log_prob);
         let action = to_vec(sample.action);
-        for n in 0..N {
+        for (n, got) in log_prob.iter().enumerate() {
             let mut want = 0.0f64;
             for j in 0..3 {
                 let i = n * 3 + j;
@@ -47,7 +47,7 @@ fn log_prob_matches_an_independent_f64_computation() {
                 );
                 assert!((a - (scale * u.tanh() + offset)).abs() < 1e-5, "{name}: action {a}");
             }
-            let got = f64::from(log_prob[n]);
+            let got = f64::from(*got);
             assert!(got.is_finite(), "{name}: log-prob not finite for sample {n}");
             assert!(
                 (got - want).abs() <= 1e-4 * (1.0 + want.abs()),

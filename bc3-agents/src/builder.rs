@@ -1,0 +1,91 @@
+//! Builds any configured agent; a user's own [`Aggregate`] replaces a rule here, without
+//! touching the trainer.
+
+use bc3_core::{Aggregate, BoxSpace};
+use burn::tensor::Device;
+
+use crate::agent::Agent;
+use crate::config::{ActorKind, AgentConfig};
+use crate::deterministic::DeterministicActorCritic;
+use crate::soft_ac::SoftActorCritic;
+
+/// A config that cannot make an agent.
+#[derive(Debug, thiserror::Error)]
+#[error("invalid agent config '{name}': {reason}")]
+pub struct ConfigError {
+    /// Config name.
+    pub name: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// `AgentBuilder::new(config).target_rule(Box::new(MyRule)).build(obs_dim, &space, seed, &device)`.
+pub struct AgentBuilder {
+    config: AgentConfig,
+    target_rule: Option<Box<dyn Aggregate>>,
+    actor_rule: Option<Box<dyn Aggregate>>,
+}
+
+impl AgentBuilder {
+    /// Starts from a config; its rules apply unless replaced.
+    pub fn new(config: AgentConfig) -> Self {
+        Self {
+            config,
+            target_rule: None,
+            actor_rule: None,
+        }
+    }
+
+    /// Replaces the Bellman-target aggregation with any rule.
+    pub fn target_rule(mut self, rule: Box<dyn Aggregate>) -> Self {
+        self.target_rule = Some(rule);
+        self
+    }
+
+    /// Replaces the actor-objective aggregation with any rule.
+    pub fn actor_rule(mut self, rule: Box<dyn Aggregate>) -> Self {
+        self.actor_rule = Some(rule);
+        self
+    }
+
+    /// Builds the agent for `obs_dim` observations and actions in `action_space`.
+    pub fn build(
+        self,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Box<dyn Agent>, ConfigError> {
+        let c = self.config;
+        let err = |reason: String| ConfigError {
+            name: c.name.clone(),
+            reason,
+        };
+        c.validate().map_err(err)?;
+        if !action_space.is_bounded() {
+            return Err(err("the action space must be bounded to scale a tanh policy".into()));
+        }
+        let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
+        let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
+        Ok(match c.actor {
+            ActorKind::Stochastic => Box::new(SoftActorCritic::new(
+                c,
+                obs_dim,
+                action_space,
+                seed,
+                device,
+                target,
+                actor,
+            )),
+            ActorKind::Deterministic => Box::new(DeterministicActorCritic::new(
+                c,
+                obs_dim,
+                action_space,
+                seed,
+                device,
+                target,
+                actor,
+            )),
+        })
+    }
+}

@@ -1,0 +1,195 @@
+//! The deterministic-actor family: TD3 and DDPG differ only by config.
+//!
+//! One update, top to bottom (the TD3 authors' `TD3.py` order):
+//! 1. critics: `a' = clip(mu'(s') + clip(eps, -c, c))` (target smoothing, TD3 only), target
+//!    `y = r + gamma (1 - d) agg_k Q'_k(s', a')` without autodiff, regress every member;
+//! 2. every `policy_delay` updates: actor maximises `agg_k Q_k(s, mu(s))` (TD3: Q_1), then
+//!    Polyak for actor and critic targets.
+
+use bc3_core::{
+    Aggregate, AggregateCtx, BaggingMode, BoxSpace, CriticEnsemble, CriticEnsembleConfig, DeterministicActor,
+    ReplayBuffer, soft_update,
+};
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::agent::{Agent, UpdateMetrics};
+use crate::config::AgentConfig;
+use crate::critic::{critic_loss, critic_values, scalar, target_values};
+use crate::noise::normal;
+use crate::soft_ac::adam;
+
+/// TD3 / DDPG: deterministic tanh actor with a target copy, K-member critic ensemble.
+pub struct DeterministicActorCritic {
+    config: AgentConfig,
+    device: Device,
+    act_dim: usize,
+    actor: DeterministicActor,
+    actor_target: DeterministicActor,
+    /// The actor without autodiff, refreshed after every actor step (acting).
+    actor_eval: DeterministicActor,
+    critic: CriticEnsemble,
+    target: CriticEnsemble,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    target_rule: Box<dyn Aggregate>,
+    actor_rule: Box<dyn Aggregate>,
+    agg_ctx: AggregateCtx,
+    sample_rng: ChaCha8Rng,
+    noise_rng: ChaCha8Rng,
+    updates: u64,
+}
+
+impl DeterministicActorCritic {
+    /// Builds the networks on `device` (seeded by `seed`).
+    pub fn new(
+        config: AgentConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seed: u64,
+        device: &Device,
+        target_rule: Box<dyn Aggregate>,
+        actor_rule: Box<dyn Aggregate>,
+    ) -> Self {
+        device.seed(seed);
+        let act_dim = action_space.dim();
+        let actor = DeterministicActor::new(
+            obs_dim,
+            &config.hidden,
+            &action_space.low,
+            &action_space.high,
+            config.activation,
+            device,
+        );
+        let critic = CriticEnsembleConfig {
+            members: config.members,
+            obs_dim,
+            act_dim,
+            hidden: config.hidden.clone(),
+            activation: config.activation,
+        }
+        .init(device);
+        Self {
+            actor_target: actor.valid(),
+            actor_eval: actor.valid(),
+            target: critic.valid(),
+            actor,
+            critic,
+            actor_opt: adam(),
+            critic_opt: adam(),
+            target_rule,
+            actor_rule,
+            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
+            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
+            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
+            updates: 0,
+            device: device.clone(),
+            act_dim,
+            config,
+        }
+    }
+
+    /// The critic ensemble.
+    pub fn critic(&self) -> &CriticEnsemble {
+        &self.critic
+    }
+}
+
+/// `tanh(net(obs))` in `[-1, 1]`, before scaling to the bounds.
+fn normalized(actor: &DeterministicActor, obs: Tensor<2>) -> Tensor<2> {
+    actor.net.forward(obs).tanh()
+}
+
+impl Agent for DeterministicActorCritic {
+    fn name(&self) -> &str {
+        &self.config.name
+    }
+
+    fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32> {
+        let inner = self.device.clone().inner();
+        let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
+        let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
+        let mut y = normalized(&self.actor_eval, obs);
+        if explore && self.config.exploration_noise > 0.0 {
+            y = (y + normal(
+                &mut self.noise_rng,
+                1,
+                self.act_dim,
+                self.config.exploration_noise,
+                &inner,
+            ))
+            .clamp(-1.0, 1.0);
+        }
+        self.actor_eval.scaling.apply(y).into_data().iter::<f32>().collect()
+    }
+
+    fn update(&mut self, buffer: &ReplayBuffer) -> UpdateMetrics {
+        let c = &self.config;
+        let (k, n, gamma) = (c.members, c.batch_size, c.gamma);
+        let inner = self.device.clone().inner();
+
+        // 1. Critics.
+        let batch = buffer.sample(c.bagging, k, n, &mut self.sample_rng, &self.device);
+        let rows = batch.obs.dims()[0];
+        let next_obs = batch.next_obs.clone().without_autodiff();
+        let mut y_next = normalized(&self.actor_target, next_obs);
+        if c.target_noise > 0.0 {
+            let eps = normal(&mut self.noise_rng, rows, self.act_dim, c.target_noise, &inner)
+                .clamp(-c.target_noise_clip, c.target_noise_clip);
+            y_next = (y_next + eps).clamp(-1.0, 1.0);
+        }
+        let next_actions = self.actor_target.scaling.apply(y_next);
+        let q_next = target_values(
+            &self.target,
+            self.target_rule.as_ref(),
+            &mut self.agg_ctx,
+            &batch,
+            next_actions,
+        );
+        let y = batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma;
+        let q = critic_values(&self.critic, &batch);
+        let q_mean = scalar(q.clone().without_autodiff().mean());
+        let loss = critic_loss(q, y, &batch);
+        let critic_loss_value = scalar(loss.clone().without_autodiff());
+        let grads = GradientsParams::from_grads(loss.backward(), &self.critic);
+        self.critic = self.critic_opt.step(c.critic_lr, self.critic.clone(), grads);
+        self.updates += 1;
+
+        // 2. Delayed actor and target updates.
+        let mut actor_loss_value = None;
+        if self.updates % c.policy_delay as u64 == 0 {
+            let obs = match batch.mode {
+                BaggingMode::Independent => batch.obs.clone().narrow(0, 0, n),
+                BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
+            };
+            let q_pi = self
+                .critic
+                .clone()
+                .no_grad()
+                .forward_shared(obs.clone(), self.actor.forward(obs));
+            let actor_loss = self.actor_rule.aggregate(q_pi, &mut self.agg_ctx).mean().neg();
+            actor_loss_value = Some(scalar(actor_loss.clone().without_autodiff()));
+            let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+            self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+            self.actor_eval = self.actor.valid();
+            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, c.tau);
+            self.target = soft_update(self.target.clone(), &self.critic, c.tau);
+        }
+
+        UpdateMetrics {
+            critic_loss: critic_loss_value / k as f64,
+            actor_loss: actor_loss_value,
+            alpha_loss: None,
+            alpha: None,
+            q_mean,
+            entropy: None,
+        }
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+}

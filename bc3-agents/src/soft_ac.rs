@@ -1,0 +1,229 @@
+//! The stochastic-actor family: SAC and BC3 (and REDQ-like rules) differ only by config.
+//!
+//! One update, top to bottom (CleanRL's `sac_continuous_action.py` order):
+//! 1. critics: K mini-batches (bagging mode), `a' ~ pi(s')`, target `y = r + gamma (1 - d)
+//!    (agg_k Q'_k(s', a') - alpha log pi(a'|s'))` without autodiff, regress every member;
+//! 2. actor, on one fresh mini-batch: minimise `alpha log pi(a|s) - agg_k Q_k(s, a)`;
+//! 3. temperature (if learned): `-log_alpha (log pi + target_entropy)`;
+//! 4. targets: Polyak towards the critics.
+
+use bc3_core::{
+    Aggregate, AggregateCtx, BaggingMode, BoxSpace, CriticEnsemble, CriticEnsembleConfig, ReplayBuffer,
+    SquashedGaussianActor, soft_update,
+};
+use burn::module::{Module, Param};
+use burn::optim::ModuleOptimizer;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::agent::{Agent, UpdateMetrics};
+use crate::config::{AgentConfig, Temperature};
+use crate::critic::{critic_loss, critic_values, scalar, target_values};
+use crate::noise::normal;
+
+/// `log alpha` as a one-parameter module, so that Adam can step it.
+#[derive(Module, Debug)]
+pub struct LogAlpha {
+    /// `[1]`.
+    pub value: Param<Tensor<1>>,
+}
+
+/// SAC / BC3: squashed-Gaussian actor, K-member critic ensemble, entropy temperature.
+pub struct SoftActorCritic {
+    config: AgentConfig,
+    device: Device,
+    act_dim: usize,
+    actor: SquashedGaussianActor,
+    /// The actor without autodiff, refreshed after every actor step (acting and targets).
+    actor_eval: SquashedGaussianActor,
+    critic: CriticEnsemble,
+    target: CriticEnsemble,
+    log_alpha: LogAlpha,
+    target_entropy: f64,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    alpha_opt: Option<ModuleOptimizer>,
+    target_rule: Box<dyn Aggregate>,
+    actor_rule: Box<dyn Aggregate>,
+    agg_ctx: AggregateCtx,
+    sample_rng: ChaCha8Rng,
+    noise_rng: ChaCha8Rng,
+    updates: u64,
+}
+
+/// Adam with torch's epsilon (burn's default is 1e-5).
+pub(crate) fn adam() -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(1e-8).init()
+}
+
+impl SoftActorCritic {
+    /// Builds the networks on `device` (seeded by `seed`) for `obs_dim` observations and actions
+    /// in `action_space`, with the given aggregation rules.
+    pub fn new(
+        config: AgentConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seed: u64,
+        device: &Device,
+        target_rule: Box<dyn Aggregate>,
+        actor_rule: Box<dyn Aggregate>,
+    ) -> Self {
+        device.seed(seed);
+        let act_dim = action_space.dim();
+        let actor = SquashedGaussianActor::new(
+            obs_dim,
+            &config.hidden,
+            &action_space.low,
+            &action_space.high,
+            config.activation,
+            device,
+        );
+        let critic = CriticEnsembleConfig {
+            members: config.members,
+            obs_dim,
+            act_dim,
+            hidden: config.hidden.clone(),
+            activation: config.activation,
+        }
+        .init(device);
+        let (initial_alpha, target_entropy, learned) = match config.temperature {
+            Temperature::Fixed { alpha } => (alpha, 0.0, false),
+            Temperature::Learned {
+                initial,
+                target_entropy,
+            } => (initial, target_entropy.unwrap_or(-(act_dim as f64)), true),
+        };
+        let log_alpha = LogAlpha {
+            value: Param::from_tensor(Tensor::from_data(
+                TensorData::new(vec![initial_alpha.max(1e-12).ln() as f32], [1]),
+                device,
+            )),
+        };
+        Self {
+            actor_eval: actor.valid(),
+            target: critic.valid(),
+            actor,
+            critic,
+            log_alpha,
+            target_entropy,
+            actor_opt: adam(),
+            critic_opt: adam(),
+            alpha_opt: learned.then(adam),
+            target_rule,
+            actor_rule,
+            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
+            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
+            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
+            updates: 0,
+            device: device.clone(),
+            act_dim,
+            config,
+        }
+    }
+
+    /// Current temperature.
+    pub fn alpha(&self) -> f64 {
+        if matches!(self.config.temperature, Temperature::Fixed { alpha } if alpha == 0.0) {
+            return 0.0;
+        }
+        scalar(self.log_alpha.value.val().without_autodiff()).exp()
+    }
+
+    /// The critic ensemble (for value estimates, e.g. the bias experiment).
+    pub fn critic(&self) -> &CriticEnsemble {
+        &self.critic
+    }
+}
+
+impl Agent for SoftActorCritic {
+    fn name(&self) -> &str {
+        &self.config.name
+    }
+
+    fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32> {
+        let inner = self.device.clone().inner();
+        let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
+        let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
+        let action = if explore {
+            let eps = normal(&mut self.noise_rng, 1, self.act_dim, 1.0, &inner);
+            self.actor_eval.sample(obs, eps).action
+        } else {
+            self.actor_eval.deterministic(obs)
+        };
+        action.into_data().iter::<f32>().collect()
+    }
+
+    fn update(&mut self, buffer: &ReplayBuffer) -> UpdateMetrics {
+        let c = &self.config;
+        let (k, n, gamma) = (c.members, c.batch_size, c.gamma);
+        let alpha = self.alpha();
+        let inner = self.device.clone().inner();
+
+        // 1. Critics: bagged mini-batches, target without autodiff.
+        let batch = buffer.sample(c.bagging, k, n, &mut self.sample_rng, &self.device);
+        let rows = batch.obs.dims()[0];
+        let eps = normal(&mut self.noise_rng, rows, self.act_dim, 1.0, &inner);
+        let next = self.actor_eval.sample(batch.next_obs.clone().without_autodiff(), eps);
+        let q_next = target_values(
+            &self.target,
+            self.target_rule.as_ref(),
+            &mut self.agg_ctx,
+            &batch,
+            next.action,
+        );
+        let soft_q_next = q_next - next.log_prob * alpha;
+        let y =
+            batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma;
+        let q = critic_values(&self.critic, &batch);
+        let q_mean = scalar(q.clone().without_autodiff().mean());
+        let loss = critic_loss(q, y, &batch);
+        let critic_loss_value = scalar(loss.clone().without_autodiff());
+        let grads = GradientsParams::from_grads(loss.backward(), &self.critic);
+        self.critic = self.critic_opt.step(c.critic_lr, self.critic.clone(), grads);
+
+        // 2. Actor on one fresh mini-batch; the critics are frozen (no weight gradients).
+        let obs = buffer
+            .sample(BaggingMode::Shared, 1, n, &mut self.sample_rng, &self.device)
+            .obs;
+        let eps = normal(&mut self.noise_rng, n, self.act_dim, 1.0, &self.device);
+        let pi = self.actor.sample(obs.clone(), eps);
+        let q_pi = self.critic.clone().no_grad().forward_shared(obs, pi.action);
+        let v = self.actor_rule.aggregate(q_pi, &mut self.agg_ctx);
+        let log_prob = pi.log_prob;
+        let actor_loss = (log_prob.clone() * alpha - v).mean();
+        let actor_loss_value = scalar(actor_loss.clone().without_autodiff());
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+        self.actor_eval = self.actor.valid();
+        let mean_log_prob = scalar(log_prob.clone().without_autodiff().mean());
+
+        // 3. Temperature.
+        let alpha_loss = self.alpha_opt.as_mut().map(|opt| {
+            let target = log_prob.without_autodiff().detach() + self.target_entropy;
+            let loss = (self.log_alpha.value.val() * target.autodiff()).mean().neg();
+            let value = scalar(loss.clone().without_autodiff());
+            let grads = GradientsParams::from_grads(loss.backward(), &self.log_alpha);
+            self.log_alpha = opt.step(c.alpha_lr, self.log_alpha.clone(), grads);
+            value
+        });
+
+        // 4. Target critics.
+        self.target = soft_update(self.target.clone(), &self.critic, c.tau);
+        self.updates += 1;
+
+        UpdateMetrics {
+            critic_loss: critic_loss_value / k as f64,
+            actor_loss: Some(actor_loss_value),
+            alpha_loss,
+            alpha: Some(alpha),
+            q_mean,
+            entropy: Some(-mean_log_prob),
+        }
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+}
