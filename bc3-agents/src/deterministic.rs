@@ -54,7 +54,7 @@ impl DeterministicActorCritic {
         target_rule: Box<dyn Aggregate>,
         actor_rule: Box<dyn Aggregate>,
     ) -> Self {
-        device.seed(seed);
+        let mut init_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1217);
         let act_dim = action_space.dim();
         let actor = DeterministicActor::new(
             obs_dim,
@@ -62,6 +62,7 @@ impl DeterministicActorCritic {
             &action_space.low,
             &action_space.high,
             config.activation,
+            &mut init_rng,
             device,
         );
         let critic = CriticEnsembleConfig {
@@ -71,7 +72,7 @@ impl DeterministicActorCritic {
             hidden: config.hidden.clone(),
             activation: config.activation,
         }
-        .init(device);
+        .init(&mut init_rng, device);
         Self {
             actor_target: actor.valid(),
             actor_eval: actor.valid(),

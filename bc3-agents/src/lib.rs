@@ -13,6 +13,7 @@ pub mod critic;
 pub mod deterministic;
 pub mod events;
 pub mod noise;
+pub mod run_config;
 pub mod soft_ac;
 pub mod trainer;
 
@@ -21,5 +22,6 @@ pub use builder::{AgentBuilder, ConfigError};
 pub use config::{ActorKind, AgentConfig, Temperature};
 pub use deterministic::DeterministicActorCritic;
 pub use events::{Event, EventSink, MemorySink};
+pub use run_config::RunConfig;
 pub use soft_ac::SoftActorCritic;
 pub use trainer::{TrainError, TrainSummary, TrainerConfig, evaluate, train};

@@ -70,7 +70,7 @@ impl SoftActorCritic {
         target_rule: Box<dyn Aggregate>,
         actor_rule: Box<dyn Aggregate>,
     ) -> Self {
-        device.seed(seed);
+        let mut init_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1217);
         let act_dim = action_space.dim();
         let actor = SquashedGaussianActor::new(
             obs_dim,
@@ -78,6 +78,7 @@ impl SoftActorCritic {
             &action_space.low,
             &action_space.high,
             config.activation,
+            &mut init_rng,
             device,
         );
         let critic = CriticEnsembleConfig {
@@ -87,7 +88,7 @@ impl SoftActorCritic {
             hidden: config.hidden.clone(),
             activation: config.activation,
         }
-        .init(device);
+        .init(&mut init_rng, device);
         let (initial_alpha, target_entropy, learned) = match config.temperature {
             Temperature::Fixed { alpha } => (alpha, 0.0, false),
             Temperature::Learned {

@@ -9,6 +9,11 @@ use bc3_core::mlp::Mlp;
 use bc3_core::{Activation, CriticEnsembleConfig, device_by_name};
 use clap::Args;
 
+/// A seeded generator for network initialisation.
+fn rng() -> rand_chacha::ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(0)
+}
+
 /// Arguments of `bench ensemble`.
 #[derive(Debug, Args)]
 pub struct BenchEnsembleArgs {
@@ -111,9 +116,16 @@ pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
                 let n = args.batch;
                 let obs = random([k, n, obs_dim], &device);
                 let act = random([k, n, act_dim], &device);
-                let stacked = CriticEnsembleConfig::new(k, obs_dim, act_dim).init(&device);
+                let stacked = CriticEnsembleConfig::new(k, obs_dim, act_dim).init(&mut rng(), &device);
                 let separate: Vec<Mlp> = (0..k)
-                    .map(|_| Mlp::new(&[obs_dim + act_dim, HIDDEN, HIDDEN, 1], Activation::Relu, &device))
+                    .map(|_| {
+                        Mlp::new(
+                            &[obs_dim + act_dim, HIDDEN, HIDDEN, 1],
+                            Activation::Relu,
+                            &mut rng(),
+                            &device,
+                        )
+                    })
                     .collect();
                 let obs_k: Vec<Tensor<2>> = (0..k)
                     .map(|i| obs.clone().narrow(0, i, 1).reshape([n, obs_dim]))

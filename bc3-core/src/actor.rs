@@ -4,6 +4,7 @@
 use burn::module::Module;
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
 
 use crate::activation::Activation;
 use crate::mlp::Mlp;
@@ -61,12 +62,13 @@ pub struct SquashedGaussianActor {
 
 impl SquashedGaussianActor {
     /// Hidden widths `hidden` (paper: `[256, 256]`), bounds `low`/`high`.
-    pub fn new(
+    pub fn new<R: Rng>(
         obs_dim: usize,
         hidden: &[usize],
         low: &[f64],
         high: &[f64],
         activation: Activation,
+        rng: &mut R,
         device: &Device,
     ) -> Self {
         let act_dim = low.len();
@@ -74,7 +76,7 @@ impl SquashedGaussianActor {
         dims.extend(hidden);
         dims.push(2 * act_dim);
         Self {
-            net: Mlp::new(&dims, activation, device),
+            net: Mlp::new(&dims, activation, rng, device),
             scaling: ActionScaling::new(low, high, device),
         }
     }
@@ -126,19 +128,20 @@ pub struct DeterministicActor {
 
 impl DeterministicActor {
     /// Hidden widths `hidden`, bounds `low`/`high`.
-    pub fn new(
+    pub fn new<R: Rng>(
         obs_dim: usize,
         hidden: &[usize],
         low: &[f64],
         high: &[f64],
         activation: Activation,
+        rng: &mut R,
         device: &Device,
     ) -> Self {
         let mut dims = vec![obs_dim];
         dims.extend(hidden);
         dims.push(low.len());
         Self {
-            net: Mlp::new(&dims, activation, device),
+            net: Mlp::new(&dims, activation, rng, device),
             scaling: ActionScaling::new(low, high, device),
         }
     }

@@ -2,7 +2,8 @@
 //! (`[K, in, out]`) and runs all members in one batched matmul.
 
 use burn::module::{Module, Param};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
 
 use crate::activation::Activation;
 
@@ -17,13 +18,12 @@ pub struct EnsembleLinear {
 
 impl EnsembleLinear {
     /// K members, each initialised independently like a torch `nn.Linear`: weight and bias
-    /// from U(-1/sqrt(in), 1/sqrt(in)).
-    pub fn new(members: usize, d_in: usize, d_out: usize, device: &Device) -> Self {
-        let bound = 1.0 / (d_in as f64).sqrt();
-        let dist = Distribution::Uniform(-bound, bound);
+    /// from U(-1/sqrt(in), 1/sqrt(in)), drawn from `rng` (the run's own seeded stream, not the
+    /// device's global one, so that concurrent runs stay reproducible).
+    pub fn new<R: Rng>(members: usize, d_in: usize, d_out: usize, rng: &mut R, device: &Device) -> Self {
         Self {
-            weight: Param::from_tensor(Tensor::random([members, d_in, d_out], dist, device)),
-            bias: Param::from_tensor(Tensor::random([members, 1, d_out], dist, device)),
+            weight: Param::from_tensor(uniform_init([members, d_in, d_out], d_in, rng, device)),
+            bias: Param::from_tensor(uniform_init([members, 1, d_out], d_in, rng, device)),
         }
     }
 
@@ -64,6 +64,19 @@ impl EnsembleLinear {
     }
 }
 
+/// A tensor of U(-1/sqrt(fan_in), 1/sqrt(fan_in)) values from `rng` (torch `nn.Linear` init).
+pub fn uniform_init<const D: usize, R: Rng>(
+    shape: [usize; D],
+    fan_in: usize,
+    rng: &mut R,
+    device: &Device,
+) -> Tensor<D> {
+    let bound = 1.0 / (fan_in as f32).sqrt();
+    let n = shape.iter().product();
+    let values: Vec<f32> = (0..n).map(|_| rng.random_range(-bound..bound)).collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
 /// Shape of a critic ensemble: K Q-networks `(obs, act) -> R` with the same layer sizes.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CriticEnsembleConfig {
@@ -97,15 +110,15 @@ impl CriticEnsembleConfig {
         self
     }
 
-    /// Initialises the ensemble on `device`, every member independently.
-    pub fn init(&self, device: &Device) -> CriticEnsemble {
+    /// Initialises the ensemble on `device`, every member independently, from `rng`.
+    pub fn init<R: Rng>(&self, rng: &mut R, device: &Device) -> CriticEnsemble {
         assert!(self.members >= 1, "a critic ensemble needs at least one member");
         let mut widths = vec![self.obs_dim + self.act_dim];
         widths.extend(&self.hidden);
         widths.push(1);
         let layers = widths
             .windows(2)
-            .map(|w| EnsembleLinear::new(self.members, w[0], w[1], device))
+            .map(|w| EnsembleLinear::new(self.members, w[0], w[1], rng, device))
             .collect();
         CriticEnsemble {
             layers,

@@ -1,10 +1,12 @@
 //! A plain multilayer perceptron of burn `Linear` layers (the actors' body).
 
-use burn::module::Module;
-use burn::nn::{Linear, LinearConfig};
+use burn::module::{Module, Param};
+use burn::nn::Linear;
 use burn::tensor::{Device, Tensor};
+use rand::Rng;
 
 use crate::activation::Activation;
+use crate::ensemble::uniform_init;
 
 /// `Linear -> act -> ... -> Linear`, torch-`nn.Linear`-like init (U(+-1/sqrt(in))).
 #[derive(Module, Debug)]
@@ -17,12 +19,15 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Layer widths `dims = [in, h1, ..., out]`.
-    pub fn new(dims: &[usize], activation: Activation, device: &Device) -> Self {
+    /// Layer widths `dims = [in, h1, ..., out]`, weights drawn from `rng`.
+    pub fn new<R: Rng>(dims: &[usize], activation: Activation, rng: &mut R, device: &Device) -> Self {
         assert!(dims.len() >= 2, "an MLP needs input and output widths");
         let layers = dims
             .windows(2)
-            .map(|w| LinearConfig::new(w[0], w[1]).init(device))
+            .map(|w| Linear {
+                weight: Param::from_tensor(uniform_init([w[0], w[1]], w[0], rng, device)),
+                bias: Some(Param::from_tensor(uniform_init([w[1]], w[0], rng, device))),
+            })
             .collect();
         Self { layers, activation }
     }

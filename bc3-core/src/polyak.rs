@@ -61,6 +61,11 @@ mod tests {
     use super::*;
     use crate::{CriticEnsembleConfig, cpu_devices};
 
+    /// A seeded generator for network initialisation.
+    fn rng() -> rand_chacha::ChaCha8Rng {
+        rand::SeedableRng::seed_from_u64(0)
+    }
+
     fn flat(m: &crate::CriticEnsemble) -> Vec<f32> {
         let mut c = Collect(Vec::new());
         m.visit(&mut c);
@@ -72,10 +77,12 @@ mod tests {
     #[test]
     fn soft_update_blends_every_parameter() {
         for (_, device) in cpu_devices() {
-            let source = CriticEnsembleConfig::new(2, 3, 1).with_hidden(vec![4]).init(&device);
+            let source = CriticEnsembleConfig::new(2, 3, 1)
+                .with_hidden(vec![4])
+                .init(&mut rng(), &device);
             let other = CriticEnsembleConfig::new(2, 3, 1)
                 .with_hidden(vec![4])
-                .init(&device)
+                .init(&mut rng(), &device)
                 .valid();
             let (s, t) = (flat(&source), flat(&other));
             let updated = flat(&soft_update(other, &source, 0.25));

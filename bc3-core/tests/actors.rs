@@ -5,6 +5,11 @@
 use bc3_core::burn::tensor::{Device, Distribution, Tensor, TensorData};
 use bc3_core::{Activation, DeterministicActor, SquashedGaussianActor, cpu_devices};
 
+/// A seeded generator for network initialisation.
+fn rng() -> rand_chacha::ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(0)
+}
+
 const N: usize = 64;
 
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -16,7 +21,7 @@ fn log_prob_matches_an_independent_f64_computation() {
     for (name, device) in cpu_devices() {
         let low = [-0.4, 0.0, -2.0];
         let high = [0.4, 2.0, 2.0];
-        let actor = SquashedGaussianActor::new(5, &[32, 32], &low, &high, Activation::Relu, &device);
+        let actor = SquashedGaussianActor::new(5, &[32, 32], &low, &high, Activation::Relu, &mut rng(), &device);
         let obs = Tensor::<2>::random([N, 5], Distribution::Normal(0.0, 3.0), &device);
         // Wide noise drives |u| well past 5, where the naive log(1 - tanh^2) in f32 is -inf.
         let eps = Tensor::<2>::random([N, 3], Distribution::Normal(0.0, 4.0), &device);
@@ -60,7 +65,15 @@ fn log_prob_matches_an_independent_f64_computation() {
 #[test]
 fn gradients_flow_through_the_reparameterised_sample() {
     for (name, device) in cpu_devices() {
-        let actor = SquashedGaussianActor::new(4, &[16], &[-1.0, -1.0], &[1.0, 1.0], Activation::Relu, &device);
+        let actor = SquashedGaussianActor::new(
+            4,
+            &[16],
+            &[-1.0, -1.0],
+            &[1.0, 1.0],
+            Activation::Relu,
+            &mut rng(),
+            &device,
+        );
         let obs = Tensor::<2>::random([N, 4], Distribution::Normal(0.0, 1.0), &device);
         let eps = Tensor::<2>::random([N, 2], Distribution::Normal(0.0, 1.0), &device);
         let s = actor.sample(obs, eps);
@@ -82,8 +95,8 @@ fn deterministic_modes_stay_inside_the_bounds() {
     let device = Device::flex();
     let (low, high) = ([-0.4, 1.0], [0.4, 3.0]);
     let obs = Tensor::<2>::random([N, 3], Distribution::Normal(0.0, 50.0), &device);
-    let stochastic = SquashedGaussianActor::new(3, &[8], &low, &high, Activation::Relu, &device);
-    let deterministic = DeterministicActor::new(3, &[8], &low, &high, Activation::Relu, &device);
+    let stochastic = SquashedGaussianActor::new(3, &[8], &low, &high, Activation::Relu, &mut rng(), &device);
+    let deterministic = DeterministicActor::new(3, &[8], &low, &high, Activation::Relu, &mut rng(), &device);
     for a in [
         to_vec(stochastic.deterministic(obs.clone())),
         to_vec(deterministic.forward(obs)),

@@ -7,6 +7,11 @@ use bc3_core::burn::tensor::activation::relu;
 use bc3_core::burn::tensor::{Device, Distribution, Tensor, TensorData};
 use bc3_core::{CriticEnsemble, CriticEnsembleConfig, cpu_devices};
 
+/// A seeded generator for network initialisation.
+fn rng() -> rand_chacha::ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(0)
+}
+
 const K: usize = 3;
 const N: usize = 9;
 const OBS: usize = 4;
@@ -65,7 +70,7 @@ fn per_member_forward_and_gradients_match_separate_mlps() {
     for (name, device) in cpu_devices() {
         let ens = CriticEnsembleConfig::new(K, OBS, ACT)
             .with_hidden(vec![16, 8])
-            .init(&device);
+            .init(&mut rng(), &device);
         let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
         let obs = random([K, N, OBS], &device);
         let act = random([K, N, ACT], &device);
@@ -117,7 +122,7 @@ fn shared_and_all_pairs_entry_points_match_separate_mlps() {
     for (name, device) in cpu_devices() {
         let ens = CriticEnsembleConfig::new(K, OBS, ACT)
             .with_hidden(vec![16, 8])
-            .init(&device);
+            .init(&mut rng(), &device);
         let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
 
         // (b) one shared batch, gradients too.
@@ -182,7 +187,7 @@ fn shared_and_all_pairs_entry_points_match_separate_mlps() {
 #[test]
 fn members_are_initialised_independently_like_torch_linear() {
     let device = Device::flex();
-    let ens = CriticEnsembleConfig::new(5, 11, 3).init(&device);
+    let ens = CriticEnsembleConfig::new(5, 11, 3).init(&mut rng(), &device);
     let w = ens.layers[0].weight.val().into_data().try_to_vec::<f32>().unwrap();
     let per = 14 * 256;
     let bound = 1.0 / 14f32.sqrt();
@@ -201,7 +206,7 @@ fn members_are_initialised_independently_like_torch_linear() {
 #[test]
 fn a_single_member_ensemble_works_for_ddpg() {
     for (_, device) in cpu_devices() {
-        let ens = CriticEnsembleConfig::new(1, OBS, ACT).init(&device);
+        let ens = CriticEnsembleConfig::new(1, OBS, ACT).init(&mut rng(), &device);
         assert_eq!(ens.members(), 1);
         let q = ens.forward_shared(random([N, OBS], &device), random([N, ACT], &device));
         assert_eq!(q.dims(), [1, N]);

@@ -4,6 +4,11 @@
 use bc3_core::burn::tensor::{Device, Distribution, Tensor};
 use bc3_core::{Aggregate, AggregateCtx, AggregateRule, CriticEnsembleConfig};
 
+/// A seeded generator for network initialisation.
+fn rng() -> rand_chacha::ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(0)
+}
+
 /// Optimistic-pessimistic mix: the second-smallest estimate.
 struct SecondLowest;
 
@@ -19,7 +24,9 @@ impl Aggregate for SecondLowest {
 #[test]
 fn a_user_rule_plugs_in_beside_the_built_in_ones() {
     let device = Device::flex();
-    let critics = CriticEnsembleConfig::new(5, 3, 1).with_hidden(vec![8]).init(&device);
+    let critics = CriticEnsembleConfig::new(5, 3, 1)
+        .with_hidden(vec![8])
+        .init(&mut rng(), &device);
     let obs = Tensor::<2>::random([16, 3], Distribution::Normal(0.0, 1.0), &device);
     let act = Tensor::<2>::random([16, 1], Distribution::Normal(0.0, 1.0), &device);
     let q = critics.forward_shared(obs, act);

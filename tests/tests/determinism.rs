@@ -1,0 +1,70 @@
+//! Same seed and thread count, same run: every update's scalars and every evaluation identical.
+//! A diverging run stops with an error naming the step and the loss.
+
+use bc3_agents::{AgentBuilder, AgentConfig, Event, MemorySink, TrainError, TrainerConfig, train};
+use bc3_core::{Env, device_by_name};
+use bc3_envs::{EnvOptions, make};
+
+fn short_run(agent: AgentConfig, seed: u64) -> Result<Vec<Event>, TrainError> {
+    let device = device_by_name("flex").unwrap();
+    let mut env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
+    let mut eval_env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
+    let space = env.action_space().clone();
+    let agent = AgentConfig {
+        hidden: vec![32, 32],
+        batch_size: 64,
+        ..agent
+    };
+    let mut agent = AgentBuilder::new(agent).build(3, &space, seed, &device).unwrap();
+    let trainer = TrainerConfig {
+        total_steps: 700,
+        learning_starts: 300,
+        gradient_steps: 1,
+        eval_every: 350,
+        eval_episodes: 2,
+        buffer_capacity: 10_000,
+        seed,
+    };
+    let mut sink = MemorySink::default();
+    train(&trainer, agent.as_mut(), env.as_mut(), eval_env.as_mut(), &mut sink)?;
+    Ok(sink
+        .events
+        .into_iter()
+        .filter(|e| !matches!(e, Event::Throughput { .. }))
+        .collect())
+}
+
+#[test]
+fn same_seed_same_run_for_every_family() {
+    for agent in [AgentConfig::bc3(), AgentConfig::sac(), AgentConfig::td3()] {
+        let name = agent.name.clone();
+        let a = short_run(agent.clone(), 7).unwrap();
+        let b = short_run(agent.clone(), 7).unwrap();
+        assert!(
+            a.iter().filter(|e| matches!(e, Event::Update { .. })).count() == 400,
+            "{name}: updates"
+        );
+        assert_eq!(a, b, "{name}: two runs with seed 7 differ");
+        let c = short_run(agent, 8).unwrap();
+        assert_ne!(a, c, "{name}: seeds 7 and 8 gave the same run");
+    }
+}
+
+#[test]
+fn a_diverging_loss_stops_the_run_with_its_step_and_name() {
+    let agent = AgentConfig {
+        critic_lr: 1e30,
+        actor_lr: 1e30,
+        ..AgentConfig::td3()
+    };
+    let err = short_run(agent, 1).unwrap_err();
+    match &err {
+        TrainError::NonFinite { step, name, .. } => {
+            assert!(*step > 300, "diverged before learning started? step {step}");
+            assert!(!name.is_empty());
+        }
+        other => panic!("expected NonFinite, got {other}"),
+    }
+    let msg = err.to_string();
+    assert!(msg.contains("at env step") && msg.contains("diverged"), "{msg}");
+}
