@@ -161,7 +161,7 @@ impl Agent for DeterministicActorCritic {
 
         // 2. Delayed actor and target updates.
         let mut actor_loss_value = None;
-        if self.updates % c.policy_delay as u64 == 0 {
+        if self.updates.is_multiple_of(c.policy_delay as u64) {
             let obs = match batch.mode {
                 BaggingMode::Independent => batch.obs.clone().narrow(0, 0, n),
                 BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),

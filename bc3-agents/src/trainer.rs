@@ -186,7 +186,7 @@ pub fn train(
             }
         }
 
-        if config.eval_every > 0 && (step + 1) % config.eval_every == 0 {
+        if config.eval_every > 0 && (step + 1).is_multiple_of(config.eval_every) {
             let (mean, std, returns) = evaluate(agent, eval_env, config.eval_episodes, eval_seed)
                 .map_err(|source| TrainError::Env { step, source })?;
             evaluations.push((step + 1, mean));

@@ -44,7 +44,11 @@ fn final_return(run: &RunConfig, seed: u64) -> f64 {
         summary.evaluations,
         t0.elapsed().as_secs_f64()
     );
-    summary.evaluations.iter().map(|e| e.1).fold(f64::NEG_INFINITY, f64::max)
+    summary
+        .evaluations
+        .iter()
+        .map(|e| e.1)
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 fn check(algo: &str) {
@@ -54,7 +58,7 @@ fn check(algo: &str) {
         let ret = final_return(&run, seed);
         assert!(
             ret >= SOLVED,
-            "{algo} seed {seed}: final mean return {ret:.1} < {SOLVED}"
+            "{algo} seed {seed}: best evaluation {ret:.1} < {SOLVED} within 15k steps"
         );
     }
 }
