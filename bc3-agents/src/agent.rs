@@ -2,6 +2,8 @@
 
 use bc3_core::ReplayBuffer;
 
+use crate::checkpoint::{AgentState, CheckpointError};
+
 /// Scalars one gradient update reports (SB3's logger names, without the `train/` prefix).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct UpdateMetrics {
@@ -52,4 +54,10 @@ pub trait Agent {
 
     /// Gradient updates done so far.
     fn updates(&self) -> u64;
+
+    /// Everything needed to continue exactly where the agent is.
+    fn save_state(&self) -> AgentState;
+
+    /// Continues from a saved state; refuses one from another algorithm or other dimensions.
+    fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError>;
 }

@@ -17,6 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::agent::{Agent, UpdateMetrics};
+use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
 use crate::critic::{critic_loss, critic_values, scalar, target_values};
 use crate::noise::normal;
@@ -26,6 +27,7 @@ use crate::soft_ac::adam;
 pub struct DeterministicActorCritic {
     config: AgentConfig,
     device: Device,
+    obs_dim: usize,
     act_dim: usize,
     actor: DeterministicActor,
     actor_target: DeterministicActor,
@@ -88,6 +90,7 @@ impl DeterministicActorCritic {
             noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
             updates: 0,
             device: device.clone(),
+            obs_dim,
             act_dim,
             config,
         }
@@ -192,5 +195,45 @@ impl Agent for DeterministicActorCritic {
 
     fn updates(&self) -> u64 {
         self.updates
+    }
+
+    fn save_state(&self) -> AgentState {
+        let mut modules = std::collections::BTreeMap::new();
+        modules.insert("actor".into(), module_bytes(&self.actor));
+        modules.insert("actor_target".into(), module_bytes(&self.actor_target));
+        modules.insert("critic".into(), module_bytes(&self.critic));
+        modules.insert("target".into(), module_bytes(&self.target));
+        let mut optimizers = std::collections::BTreeMap::new();
+        optimizers.insert("actor".into(), optimizer_bytes(&self.actor_opt));
+        optimizers.insert("critic".into(), optimizer_bytes(&self.critic_opt));
+        let mut rngs = std::collections::BTreeMap::new();
+        rngs.insert("sample".into(), self.sample_rng.clone());
+        rngs.insert("noise".into(), self.noise_rng.clone());
+        rngs.insert("aggregate".into(), self.agg_ctx.rng.clone());
+        AgentState {
+            config: self.config.clone(),
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            modules,
+            optimizers,
+            rngs,
+            updates: self.updates,
+        }
+    }
+
+    fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
+        state.check_fits(&self.config, self.obs_dim, self.act_dim)?;
+        self.actor = load_module(self.actor.clone(), "actor", state)?;
+        self.actor_target = load_module(self.actor_target.clone(), "actor_target", state)?;
+        self.critic = load_module(self.critic.clone(), "critic", state)?;
+        self.target = load_module(self.target.clone(), "target", state)?;
+        self.actor_opt = load_optimizer(adam(), "actor", state)?;
+        self.critic_opt = load_optimizer(adam(), "critic", state)?;
+        self.sample_rng = state.rng("sample")?;
+        self.noise_rng = state.rng("noise")?;
+        self.agg_ctx.rng = state.rng("aggregate")?;
+        self.actor_eval = self.actor.valid();
+        self.updates = state.updates;
+        Ok(())
     }
 }

@@ -8,6 +8,7 @@
 
 pub mod agent;
 pub mod builder;
+pub mod checkpoint;
 pub mod config;
 pub mod critic;
 pub mod deterministic;
@@ -19,9 +20,10 @@ pub mod trainer;
 
 pub use agent::{Agent, UpdateMetrics};
 pub use builder::{AgentBuilder, ConfigError};
+pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
 pub use config::{ActorKind, AgentConfig, Temperature};
 pub use deterministic::DeterministicActorCritic;
 pub use events::{Event, EventSink, MemorySink};
 pub use run_config::RunConfig;
 pub use soft_ac::SoftActorCritic;
-pub use trainer::{TrainError, TrainSummary, TrainerConfig, evaluate, train};
+pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, train};

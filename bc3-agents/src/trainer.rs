@@ -1,6 +1,7 @@
 //! The ONE off-policy loop every agent shares: warm-up with uniform actions, act, store,
 //! update, evaluate, emit events.
 
+use std::path::Path;
 use std::time::Instant;
 
 use bc3_core::{Env, EnvError, ReplayBuffer, Transition};
@@ -9,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
+use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
 use crate::events::{Event, EventSink};
 
 /// The loop's schedule (paper protocol: evaluate every 1000 steps over 10 episodes).
@@ -29,6 +31,10 @@ pub struct TrainerConfig {
     pub buffer_capacity: usize,
     /// Seed of every stream of the run.
     pub seed: u64,
+    /// Write a checkpoint every this many env steps and at the end (0: only at the end), when
+    /// a checkpoint path is given.
+    #[serde(default)]
+    pub checkpoint_every: u64,
 }
 
 impl Default for TrainerConfig {
@@ -41,6 +47,7 @@ impl Default for TrainerConfig {
             eval_episodes: 10,
             buffer_capacity: ReplayBuffer::DEFAULT_CAPACITY,
             seed: 0,
+            checkpoint_every: 100_000,
         }
     }
 }
@@ -58,7 +65,8 @@ pub enum TrainError {
     },
     /// A loss became NaN or infinite.
     #[error(
-        "{name} is {value} at env step {step} (update {update}): training diverged; lower the learning rates or check the rewards"
+        "{name} is {value} at env step {step} (update {update}): training diverged; lower the learning rates or check the rewards. {}",
+        describe_last_good(last_good)
     )]
     NonFinite {
         /// Env step.
@@ -69,7 +77,22 @@ pub enum TrainError {
         name: &'static str,
         /// Its value.
         value: f64,
+        /// The newest checkpoint written before the divergence (step, path).
+        last_good: Option<(u64, std::path::PathBuf)>,
     },
+    /// A checkpoint could not be written.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+}
+
+fn describe_last_good(last_good: &Option<(u64, std::path::PathBuf)>) -> String {
+    match last_good {
+        Some((step, path)) => format!(
+            "The last good state is the checkpoint of step {step}: {}",
+            path.display()
+        ),
+        None => "No checkpoint was written before it.".to_owned(),
+    }
 }
 
 /// What a finished run reports.
@@ -110,7 +133,244 @@ pub fn evaluate(
     Ok((mean, var.sqrt(), returns))
 }
 
-/// Trains `agent` on `env`, evaluating on `eval_env` (a separate, separately seeded copy).
+/// The loop with its state: start fresh with [`Trainer::new`], or continue a saved run with
+/// [`Trainer::resume`]; [`Trainer::run_until`] advances it, [`Trainer::save`] checkpoints it.
+pub struct Trainer<'a> {
+    config: TrainerConfig,
+    agent: &'a mut dyn Agent,
+    env: &'a mut dyn Env,
+    eval_env: &'a mut dyn Env,
+    buffer: ReplayBuffer,
+    state: LoopState,
+    clock: (Instant, u64),
+    /// Where and at which step the newest checkpoint was written.
+    last_checkpoint: Option<(u64, std::path::PathBuf)>,
+}
+
+impl<'a> Trainer<'a> {
+    /// A fresh run: empty buffer, first reset seeded with `config.seed`.
+    pub fn new(
+        config: TrainerConfig,
+        agent: &'a mut dyn Agent,
+        env: &'a mut dyn Env,
+        eval_env: &'a mut dyn Env,
+    ) -> Self {
+        let buffer = ReplayBuffer::new(
+            config.buffer_capacity,
+            env.observation_space().dim(),
+            env.action_space().dim(),
+            false,
+        );
+        let obs = env.reset(Some(config.seed));
+        let state = LoopState {
+            step: 0,
+            episodes: 1,
+            episode_return: 0.0,
+            episode_len: 0,
+            obs,
+            env: env.snapshot(),
+            warmup_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x3a1),
+            evaluations: Vec::new(),
+        };
+        Self {
+            config,
+            agent,
+            env,
+            eval_env,
+            buffer,
+            state,
+            clock: (Instant::now(), 0),
+            last_checkpoint: None,
+        }
+    }
+
+    /// Continues the run saved in `checkpoint`; the agent must have been built with the same
+    /// config and dimensions, and `env` must be the same task.
+    pub fn resume(
+        checkpoint: Checkpoint,
+        agent: &'a mut dyn Agent,
+        env: &'a mut dyn Env,
+        eval_env: &'a mut dyn Env,
+    ) -> Result<Self, CheckpointError> {
+        if checkpoint.env != env.id() {
+            return Err(CheckpointError::Incompatible(format!(
+                "it was written for {}, not {}",
+                checkpoint.env,
+                env.id()
+            )));
+        }
+        agent.load_state(&checkpoint.agent)?;
+        env.reset(None);
+        env.restore(&checkpoint.state.env)
+            .map_err(|e| CheckpointError::Incompatible(e.to_string()))?;
+        let step = checkpoint.state.step;
+        Ok(Self {
+            config: checkpoint.trainer,
+            agent,
+            env,
+            eval_env,
+            buffer: checkpoint.buffer,
+            state: checkpoint.state,
+            clock: (Instant::now(), step),
+            last_checkpoint: None,
+        })
+    }
+
+    /// The loop's schedule.
+    pub fn config(&self) -> &TrainerConfig {
+        &self.config
+    }
+
+    /// Env steps done.
+    pub fn step(&self) -> u64 {
+        self.state.step
+    }
+
+    /// The replay buffer.
+    pub fn buffer(&self) -> &ReplayBuffer {
+        &self.buffer
+    }
+
+    /// Everything needed to continue this run later.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            env: self.env.id().to_owned(),
+            trainer: self.config.clone(),
+            agent: self.agent.save_state(),
+            state: LoopState {
+                env: self.env.snapshot(),
+                ..self.state.clone()
+            },
+            buffer: self.buffer.clone(),
+        }
+    }
+
+    /// Writes [`Trainer::checkpoint`] atomically to `path`.
+    pub fn save(&mut self, path: &Path) -> Result<(), CheckpointError> {
+        self.checkpoint().save(path)?;
+        self.last_checkpoint = Some((self.state.step, path.to_owned()));
+        Ok(())
+    }
+
+    /// Runs to `total_steps`, writing a checkpoint to `path` every `checkpoint_every` steps and
+    /// at the end, so that a killed or diverged run keeps its last good state.
+    pub fn run_with_checkpoints(&mut self, path: &Path, sink: &mut dyn EventSink) -> Result<(), TrainError> {
+        let every = if self.config.checkpoint_every == 0 {
+            self.config.total_steps
+        } else {
+            self.config.checkpoint_every
+        };
+        while self.state.step < self.config.total_steps {
+            let next = (self.state.step / every + 1) * every;
+            self.run_until(next, sink)?;
+            self.save(path)?;
+        }
+        Ok(())
+    }
+
+    /// Advances to env step `until` (capped at `total_steps`), emitting events to `sink`.
+    pub fn run_until(&mut self, until: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
+        let until = until.min(self.config.total_steps);
+        let space = self.env.action_space().clone();
+        let eval_seed = self.config.seed.wrapping_add(1 << 32);
+        while self.state.step < until {
+            let step = self.state.step;
+            let action: Vec<f32> = if step < self.config.learning_starts {
+                let rng = &mut self.state.warmup_rng;
+                space
+                    .low
+                    .iter()
+                    .zip(&space.high)
+                    .map(|(l, h)| rng.random_range(*l..=*h) as f32)
+                    .collect()
+            } else {
+                self.agent.act(&self.state.obs, true)
+            };
+            let s = self
+                .env
+                .step(&action)
+                .map_err(|source| TrainError::Env { step, source })?;
+            // Only termination stops bootstrapping: a time-limit truncation stores terminated = false.
+            self.buffer.push(Transition {
+                obs: &self.state.obs,
+                action: &action,
+                reward: s.reward,
+                next_obs: &s.obs,
+                terminated: s.terminated,
+                state: None,
+            });
+            self.state.episode_return += s.reward;
+            self.state.episode_len += 1;
+            self.state.step += 1;
+            let step = self.state.step;
+            if s.done() {
+                sink.emit(&Event::Episode {
+                    step,
+                    ret: self.state.episode_return,
+                    len: self.state.episode_len,
+                });
+                (self.state.episode_return, self.state.episode_len) = (0.0, 0);
+                // Every reset is seeded from the run seed and the episode index, so a resumed run
+                // needs no hidden env RNG state.
+                self.state.obs = self.env.reset(Some(self.config.seed.wrapping_add(self.state.episodes)));
+                self.state.episodes += 1;
+            } else {
+                self.state.obs = s.obs;
+            }
+
+            if step > self.config.learning_starts {
+                for _ in 0..self.config.gradient_steps {
+                    let metrics = self.agent.update(&self.buffer);
+                    if let Some((name, value)) = metrics.non_finite() {
+                        return Err(TrainError::NonFinite {
+                            step,
+                            update: self.agent.updates(),
+                            name,
+                            value,
+                            last_good: self.last_checkpoint.clone(),
+                        });
+                    }
+                    sink.emit(&Event::Update {
+                        step,
+                        update: self.agent.updates(),
+                        metrics,
+                    });
+                }
+            }
+
+            if self.config.eval_every > 0 && step.is_multiple_of(self.config.eval_every) {
+                let (mean, std, returns) = evaluate(self.agent, self.eval_env, self.config.eval_episodes, eval_seed)
+                    .map_err(|source| TrainError::Env { step, source })?;
+                self.state.evaluations.push((step, mean));
+                sink.emit(&Event::Evaluation {
+                    step,
+                    mean,
+                    std,
+                    returns,
+                });
+                let elapsed = self.clock.0.elapsed().as_secs_f64();
+                sink.emit(&Event::Throughput {
+                    step,
+                    steps_per_s: (step - self.clock.1) as f64 / elapsed.max(1e-9),
+                });
+                self.clock = (Instant::now(), step);
+            }
+        }
+        Ok(())
+    }
+
+    /// What the run reports.
+    pub fn summary(&self) -> TrainSummary {
+        TrainSummary {
+            steps: self.state.step,
+            updates: self.agent.updates(),
+            evaluations: self.state.evaluations.clone(),
+        }
+    }
+}
+
+/// Trains `agent` on `env` for `config.total_steps`, evaluating on `eval_env` (a separate,
+/// separately seeded copy).
 pub fn train(
     config: &TrainerConfig,
     agent: &mut dyn Agent,
@@ -118,95 +378,7 @@ pub fn train(
     eval_env: &mut dyn Env,
     sink: &mut dyn EventSink,
 ) -> Result<TrainSummary, TrainError> {
-    let space = env.action_space().clone();
-    let mut buffer = ReplayBuffer::new(
-        config.buffer_capacity,
-        env.observation_space().dim(),
-        space.dim(),
-        false,
-    );
-    let mut warmup_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x3a1);
-    let eval_seed = config.seed.wrapping_add(1 << 32);
-    let mut obs = env.reset(Some(config.seed));
-    let (mut ep_ret, mut ep_len) = (0.0, 0u32);
-    let mut evaluations = Vec::new();
-    let mut clock = (Instant::now(), 0u64);
-
-    for step in 0..config.total_steps {
-        let action: Vec<f32> = if step < config.learning_starts {
-            space
-                .low
-                .iter()
-                .zip(&space.high)
-                .map(|(l, h)| warmup_rng.random_range(*l..=*h) as f32)
-                .collect()
-        } else {
-            agent.act(&obs, true)
-        };
-        let s = env.step(&action).map_err(|source| TrainError::Env { step, source })?;
-        // Only termination stops bootstrapping: a time-limit truncation stores terminated = false.
-        buffer.push(Transition {
-            obs: &obs,
-            action: &action,
-            reward: s.reward,
-            next_obs: &s.obs,
-            terminated: s.terminated,
-            state: None,
-        });
-        ep_ret += s.reward;
-        ep_len += 1;
-        if s.done() {
-            sink.emit(&Event::Episode {
-                step: step + 1,
-                ret: ep_ret,
-                len: ep_len,
-            });
-            (ep_ret, ep_len) = (0.0, 0);
-            obs = env.reset(None);
-        } else {
-            obs = s.obs;
-        }
-
-        if step >= config.learning_starts {
-            for _ in 0..config.gradient_steps {
-                let metrics = agent.update(&buffer);
-                if let Some((name, value)) = metrics.non_finite() {
-                    return Err(TrainError::NonFinite {
-                        step: step + 1,
-                        update: agent.updates(),
-                        name,
-                        value,
-                    });
-                }
-                sink.emit(&Event::Update {
-                    step: step + 1,
-                    update: agent.updates(),
-                    metrics,
-                });
-            }
-        }
-
-        if config.eval_every > 0 && (step + 1).is_multiple_of(config.eval_every) {
-            let (mean, std, returns) = evaluate(agent, eval_env, config.eval_episodes, eval_seed)
-                .map_err(|source| TrainError::Env { step, source })?;
-            evaluations.push((step + 1, mean));
-            sink.emit(&Event::Evaluation {
-                step: step + 1,
-                mean,
-                std,
-                returns,
-            });
-            let elapsed = clock.0.elapsed().as_secs_f64();
-            sink.emit(&Event::Throughput {
-                step: step + 1,
-                steps_per_s: (step + 1 - clock.1) as f64 / elapsed.max(1e-9),
-            });
-            clock = (Instant::now(), step + 1);
-        }
-    }
-    Ok(TrainSummary {
-        steps: config.total_steps,
-        updates: agent.updates(),
-        evaluations,
-    })
+    let mut trainer = Trainer::new(config.clone(), agent, env, eval_env);
+    trainer.run_until(config.total_steps, sink)?;
+    Ok(trainer.summary())
 }

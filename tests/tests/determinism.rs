@@ -1,7 +1,7 @@
 //! Same seed and thread count, same run: every update's scalars and every evaluation identical.
 //! A diverging run stops with an error naming the step and the loss.
 
-use bc3_agents::{AgentBuilder, AgentConfig, Event, MemorySink, TrainError, TrainerConfig, train};
+use bc3_agents::{AgentBuilder, AgentConfig, Checkpoint, Event, MemorySink, TrainError, Trainer, TrainerConfig, train};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
@@ -24,6 +24,7 @@ fn short_run(agent: AgentConfig, seed: u64) -> Result<Vec<Event>, TrainError> {
         eval_episodes: 2,
         buffer_capacity: 10_000,
         seed,
+        checkpoint_every: 0,
     };
     let mut sink = MemorySink::default();
     train(&trainer, agent.as_mut(), env.as_mut(), eval_env.as_mut(), &mut sink)?;
@@ -51,20 +52,52 @@ fn same_seed_same_run_for_every_family() {
 }
 
 #[test]
-fn a_diverging_loss_stops_the_run_with_its_step_and_name() {
+fn a_diverging_loss_stops_the_run_with_its_step_and_name_after_saving_the_last_good_state() {
+    let device = device_by_name("flex").unwrap();
+    let mut env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
+    let mut eval_env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
+    let space = env.action_space().clone();
     let agent = AgentConfig {
+        hidden: vec![32, 32],
+        batch_size: 64,
         critic_lr: 1e30,
         actor_lr: 1e30,
         ..AgentConfig::td3()
     };
-    let err = short_run(agent, 1).unwrap_err();
+    let mut agent = AgentBuilder::new(agent).build(3, &space, 1, &device).unwrap();
+    let config = TrainerConfig {
+        total_steps: 2000,
+        learning_starts: 300,
+        gradient_steps: 1,
+        eval_every: 0,
+        eval_episodes: 1,
+        buffer_capacity: 10_000,
+        seed: 1,
+        checkpoint_every: 300,
+    };
+    let dir = std::env::temp_dir().join(format!("bc3-diverge-{}", std::process::id()));
+    let path = dir.join("checkpoint.bc3");
+    let mut trainer = Trainer::new(config, agent.as_mut(), env.as_mut(), eval_env.as_mut());
+    let err = trainer
+        .run_with_checkpoints(&path, &mut MemorySink::default())
+        .unwrap_err();
     match &err {
-        TrainError::NonFinite { step, name, .. } => {
+        TrainError::NonFinite {
+            step, name, last_good, ..
+        } => {
             assert!(*step > 300, "diverged before learning started? step {step}");
             assert!(!name.is_empty());
+            assert_eq!(last_good.as_ref().map(|(s, _)| *s), Some(300));
         }
         other => panic!("expected NonFinite, got {other}"),
     }
     let msg = err.to_string();
-    assert!(msg.contains("at env step") && msg.contains("diverged"), "{msg}");
+    assert!(
+        msg.contains("at env step") && msg.contains("diverged") && msg.contains("checkpoint of step 300"),
+        "{msg}"
+    );
+    // The last good state is intact and loadable.
+    let checkpoint = Checkpoint::load(&path).unwrap();
+    assert_eq!(checkpoint.state.step, 300);
+    std::fs::remove_dir_all(dir).ok();
 }

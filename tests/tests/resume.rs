@@ -1,0 +1,170 @@
+//! Exact resume: 2N steps straight and N steps + checkpoint + resume (fresh agent, fresh envs)
+//! + N steps give identical metrics. Checkpoints from another algorithm, other dimensions or
+//! corrupted files are refused with a clear error, and nothing is overwritten.
+
+use bc3_agents::{
+    Agent, AgentBuilder, AgentConfig, Checkpoint, CheckpointError, Event, MemorySink, Trainer, TrainerConfig,
+};
+use bc3_core::{Env, device_by_name};
+use bc3_envs::{EnvOptions, make};
+
+const N: u64 = 400;
+
+fn trainer_config() -> TrainerConfig {
+    TrainerConfig {
+        total_steps: 2 * N,
+        learning_starts: 250,
+        gradient_steps: 1,
+        eval_every: 200,
+        eval_episodes: 2,
+        buffer_capacity: 10_000,
+        seed: 3,
+        checkpoint_every: 0,
+    }
+}
+
+fn agent(config: &AgentConfig, env_id: &str) -> (Box<dyn Agent>, Box<dyn Env>, Box<dyn Env>) {
+    let device = device_by_name("flex").unwrap();
+    let env = make(env_id, &EnvOptions::default()).unwrap();
+    let eval_env = make(env_id, &EnvOptions::default()).unwrap();
+    let space = env.action_space().clone();
+    let config = AgentConfig {
+        hidden: vec![32, 32],
+        batch_size: 64,
+        ..config.clone()
+    };
+    let agent = AgentBuilder::new(config)
+        .build(env.observation_space().dim(), &space, 11, &device)
+        .unwrap();
+    (agent, env, eval_env)
+}
+
+/// Events that describe learning (throughput is wall-clock and differs by nature).
+fn learning_events(sink: MemorySink) -> Vec<Event> {
+    sink.events
+        .into_iter()
+        .filter(|e| !matches!(e, Event::Throughput { .. }))
+        .collect()
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("bc3-resume-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("checkpoint.bc3")
+}
+
+fn check_resume_is_exact(config: AgentConfig) {
+    let name = config.name.clone();
+    // 2N straight.
+    let (mut a, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let mut straight = MemorySink::default();
+    let mut t = Trainer::new(trainer_config(), a.as_mut(), env.as_mut(), eval_env.as_mut());
+    t.run_until(2 * N, &mut straight).unwrap();
+    let straight = learning_events(straight);
+
+    // N, checkpoint, drop everything, resume into fresh objects, N more.
+    let path = scratch(&name);
+    let mut first = MemorySink::default();
+    {
+        let (mut a, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+        let mut t = Trainer::new(trainer_config(), a.as_mut(), env.as_mut(), eval_env.as_mut());
+        t.run_until(N, &mut first).unwrap();
+        t.save(&path).unwrap();
+    }
+    let (mut a, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let checkpoint = Checkpoint::load(&path).unwrap();
+    let mut t = Trainer::resume(checkpoint, a.as_mut(), env.as_mut(), eval_env.as_mut()).unwrap();
+    assert_eq!(t.step(), N);
+    let mut second = MemorySink::default();
+    t.run_until(2 * N, &mut second).unwrap();
+    let mut resumed = learning_events(first);
+    resumed.extend(learning_events(second));
+
+    assert_eq!(straight.len(), resumed.len(), "{name}: event counts");
+    for (i, (a, b)) in straight.iter().zip(&resumed).enumerate() {
+        assert_eq!(a, b, "{name}: event {i} differs after resume");
+    }
+    std::fs::remove_dir_all(path.parent().unwrap()).ok();
+}
+
+#[test]
+fn resume_continues_the_same_run_soft_family() {
+    check_resume_is_exact(AgentConfig::sac());
+    check_resume_is_exact(AgentConfig::bc3());
+}
+
+#[test]
+fn resume_continues_the_same_run_deterministic_family() {
+    check_resume_is_exact(AgentConfig::td3());
+}
+
+#[test]
+fn foreign_and_corrupted_checkpoints_are_refused_and_nothing_is_overwritten() {
+    let path = scratch("refuse");
+    {
+        let (mut a, mut env, mut eval_env) = agent(&AgentConfig::sac(), "Pendulum-v1");
+        let mut t = Trainer::new(trainer_config(), a.as_mut(), env.as_mut(), eval_env.as_mut());
+        t.run_until(300, &mut MemorySink::default()).unwrap();
+        t.save(&path).unwrap();
+    }
+    let original = std::fs::read(&path).unwrap();
+
+    // Another algorithm.
+    let (mut a, mut env, mut eval_env) = agent(&AgentConfig::td3(), "Pendulum-v1");
+    let err = Trainer::resume(
+        Checkpoint::load(&path).unwrap(),
+        a.as_mut(),
+        env.as_mut(),
+        eval_env.as_mut(),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        matches!(err, CheckpointError::Incompatible(_)) && err.to_string().contains("'sac'"),
+        "{err}"
+    );
+
+    // Other env dimensions.
+    let (mut a, mut env, mut eval_env) = agent(&AgentConfig::sac(), "InvertedPendulum-v5");
+    let err = Trainer::resume(
+        Checkpoint::load(&path).unwrap(),
+        a.as_mut(),
+        env.as_mut(),
+        eval_env.as_mut(),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        err.to_string().contains("Pendulum-v1") || err.to_string().contains("dimensions"),
+        "{err}"
+    );
+
+    // A flipped byte and a truncated file.
+    let bad = path.with_extension("corrupt");
+    let mut bytes = original.clone();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&bad, &bytes).unwrap();
+    let err = Checkpoint::load(&bad).unwrap_err();
+    assert!(
+        matches!(err, CheckpointError::Corrupt { .. }) && err.to_string().contains("checksum"),
+        "{err}"
+    );
+    std::fs::write(&bad, &original[..original.len() - 100]).unwrap();
+    let err = Checkpoint::load(&bad).unwrap_err().to_string();
+    assert!(err.contains("truncated"), "{err}");
+    std::fs::write(&bad, b"not a checkpoint").unwrap();
+    assert!(
+        Checkpoint::load(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("not a bc3 checkpoint")
+    );
+
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        original,
+        "a refused resume must not touch the checkpoint"
+    );
+    std::fs::remove_dir_all(path.parent().unwrap()).ok();
+}
