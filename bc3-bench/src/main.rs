@@ -3,6 +3,7 @@
 
 mod bench_ensemble;
 mod bench_env;
+mod bench_update;
 mod demo;
 mod replay;
 
@@ -57,6 +58,8 @@ enum BenchCommand {
     Env(bench_env::BenchEnvArgs),
     /// Forward + backward of the critic ensemble, stacked vs K separate MLPs.
     Ensemble(bench_ensemble::BenchEnsembleArgs),
+    /// One full SAC / BC3 gradient update, with 1 and 2 threads.
+    Update(bench_update::BenchUpdateArgs),
 }
 
 fn main() -> Result<()> {
@@ -75,5 +78,8 @@ fn main() -> Result<()> {
         Command::Bench {
             what: BenchCommand::Ensemble(args),
         } => bench_ensemble::run(&args),
+        Command::Bench {
+            what: BenchCommand::Update(args),
+        } => bench_update::run(&args),
     }
 }

@@ -1,0 +1,123 @@
+//! `bench update`: one full gradient update (critic loss and step, actor loss and step,
+//! temperature, soft target update) for SAC and BC3 at Hopper and Humanoid shapes, batch 256,
+//! 2 x 256, with 1 and 2 threads: median updates/s and peak RSS. Each thread count runs in a
+//! child process, because the thread pool is sized once per process.
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use bc3_agents::{AgentBuilder, AgentConfig};
+use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name};
+use clap::Args;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Arguments of `bench update`.
+#[derive(Debug, Args)]
+pub struct BenchUpdateArgs {
+    /// Backends to measure.
+    #[arg(long, value_delimiter = ',', default_value = "flex,ndarray")]
+    devices: Vec<String>,
+    /// Thread counts (each in its own process, `RAYON_NUM_THREADS`).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
+    /// Timed updates per repeat.
+    #[arg(long, default_value_t = 30)]
+    iters: usize,
+    /// Repeats; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Internal: measure in this process and print one line per case.
+    #[arg(long, hide = true)]
+    child: bool,
+}
+
+/// (variant, shape name, obs_dim, act_dim).
+const CASES: [(&str, &str, usize, usize); 4] =
+    [("sac_k2_min", "Hopper", 11, 3), ("bc3_k5_mean", "Hopper", 11, 3), ("sac_k2_min", "Humanoid", 348, 17), ("bc3_k5_mean", "Humanoid", 348, 17)];
+
+fn peak_rss_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).map(|l| l.to_owned()))
+        .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// A buffer of 100k random transitions (the PyTorch anchor's setup).
+fn filled_buffer(obs_dim: usize, act_dim: usize) -> ReplayBuffer {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let n = 100_000;
+    let mut buf = ReplayBuffer::new(n, obs_dim, act_dim, false);
+    for _ in 0..n {
+        let obs: Vec<f64> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let next: Vec<f64> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let act: Vec<f32> = (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        buf.push(Transition { obs: &obs, action: &act, reward: rng.random_range(-1.0..1.0), next_obs: &next, terminated: rng.random_bool(0.01), state: None });
+    }
+    buf
+}
+
+fn child(args: &BenchUpdateArgs) -> Result<()> {
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
+    for name in &args.devices {
+        let device = device_by_name(name)?;
+        for (variant, shape, obs_dim, act_dim) in CASES {
+            let config = match variant {
+                "sac_k2_min" => AgentConfig { actor_lr: 3e-4, ..AgentConfig::sac() },
+                _ => AgentConfig::bc3(),
+            };
+            let space = BoxSpace::new(vec![-1.0; act_dim], vec![1.0; act_dim]);
+            let mut agent = AgentBuilder::new(config).build(obs_dim, &space, 0, &device)?;
+            let buf = filled_buffer(obs_dim, act_dim);
+            for _ in 0..5 {
+                agent.update(&buf);
+            }
+            let mut rates: Vec<f64> = (0..args.repeats)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    for _ in 0..args.iters {
+                        agent.update(&buf);
+                    }
+                    args.iters as f64 / t0.elapsed().as_secs_f64()
+                })
+                .collect();
+            rates.sort_by(f64::total_cmp);
+            let median = rates[rates.len() / 2];
+            println!(
+                "{name:<8} {threads:>7} {variant:<12} {shape:<9} {median:>10.1} {:>10.2} {:>10.0}",
+                1e3 / median,
+                peak_rss_mib()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs the benchmark and prints its table.
+pub fn run(args: &BenchUpdateArgs) -> Result<()> {
+    if args.child {
+        return child(args);
+    }
+    println!(
+        "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",
+        args.iters, args.repeats
+    );
+    println!("{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10}", "device", "threads", "variant", "shape", "updates/s", "ms/update", "peak MiB");
+    let exe = std::env::current_exe().context("locating the bc3-bench binary")?;
+    for t in &args.threads {
+        let status = Command::new(&exe)
+            .args(["bench", "update", "--child", "--iters", &args.iters.to_string(), "--repeats", &args.repeats.to_string()])
+            .arg("--devices")
+            .arg(args.devices.join(","))
+            .env("RAYON_NUM_THREADS", t.to_string())
+            .env("MATMUL_NUM_THREADS", t.to_string())
+            .status()
+            .context("running the measuring child process")?;
+        if !status.success() {
+            bail!("the measuring process for {t} thread(s) failed");
+        }
+    }
+    Ok(())
+}
