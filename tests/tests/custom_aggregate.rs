@@ -53,3 +53,41 @@ fn a_user_rule_plugs_in_beside_the_built_in_ones() {
     }
     assert_eq!(rules[0].name(), "second-lowest");
 }
+
+/// Counts how often the agent consults it, so the test can prove the rule is really used.
+struct Counting(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+impl Aggregate for Counting {
+    fn aggregate(&self, q: Tensor<2>, _ctx: &mut AggregateCtx) -> Tensor<1> {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        q.mean_dim(0).squeeze_dim::<1>(0)
+    }
+    fn name(&self) -> String {
+        "counting-mean".into()
+    }
+}
+
+#[test]
+fn a_user_rule_replaces_the_target_rule_through_the_agent_builder() {
+    use bc3_agents::{AgentBuilder, AgentConfig};
+    use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name};
+
+    let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let device = device_by_name("flex").unwrap();
+    let space = BoxSpace::new(vec![-1.0], vec![1.0]);
+    let config = AgentConfig { hidden: vec![16], batch_size: 8, ..AgentConfig::bc3() };
+    let mut agent = AgentBuilder::new(config)
+        .target_rule(Box::new(Counting(calls.clone())))
+        .build(2, &space, 0, &device)
+        .unwrap();
+    let mut buffer = ReplayBuffer::new(100, 2, 1, false);
+    for i in 0..50 {
+        let x = f64::from(i) / 50.0;
+        buffer.push(Transition { obs: &[x, -x], action: &[0.5], reward: x, next_obs: &[x, x], terminated: false, state: None });
+    }
+    for _ in 0..3 {
+        let m = agent.update(&buffer);
+        assert!(m.critic_loss.is_finite());
+    }
+    assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 3, "the user's rule must form every target");
+}
