@@ -34,8 +34,12 @@ pub struct BenchUpdateArgs {
 }
 
 /// (variant, shape name, obs_dim, act_dim).
-const CASES: [(&str, &str, usize, usize); 4] =
-    [("sac_k2_min", "Hopper", 11, 3), ("bc3_k5_mean", "Hopper", 11, 3), ("sac_k2_min", "Humanoid", 348, 17), ("bc3_k5_mean", "Humanoid", 348, 17)];
+const CASES: [(&str, &str, usize, usize); 4] = [
+    ("sac_k2_min", "Hopper", 11, 3),
+    ("bc3_k5_mean", "Hopper", 11, 3),
+    ("sac_k2_min", "Humanoid", 348, 17),
+    ("bc3_k5_mean", "Humanoid", 348, 17),
+];
 
 fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -54,7 +58,14 @@ fn filled_buffer(obs_dim: usize, act_dim: usize) -> ReplayBuffer {
         let obs: Vec<f64> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let next: Vec<f64> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let act: Vec<f32> = (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-        buf.push(Transition { obs: &obs, action: &act, reward: rng.random_range(-1.0..1.0), next_obs: &next, terminated: rng.random_bool(0.01), state: None });
+        buf.push(Transition {
+            obs: &obs,
+            action: &act,
+            reward: rng.random_range(-1.0..1.0),
+            next_obs: &next,
+            terminated: rng.random_bool(0.01),
+            state: None,
+        });
     }
     buf
 }
@@ -65,7 +76,10 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
         let device = device_by_name(name)?;
         for (variant, shape, obs_dim, act_dim) in CASES {
             let config = match variant {
-                "sac_k2_min" => AgentConfig { actor_lr: 3e-4, ..AgentConfig::sac() },
+                "sac_k2_min" => AgentConfig {
+                    actor_lr: 3e-4,
+                    ..AgentConfig::sac()
+                },
                 _ => AgentConfig::bc3(),
             };
             let space = BoxSpace::new(vec![-1.0; act_dim], vec![1.0; act_dim]);
@@ -104,11 +118,22 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
         "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",
         args.iters, args.repeats
     );
-    println!("{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10}", "device", "threads", "variant", "shape", "updates/s", "ms/update", "peak MiB");
+    println!(
+        "{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10}",
+        "device", "threads", "variant", "shape", "updates/s", "ms/update", "peak MiB"
+    );
     let exe = std::env::current_exe().context("locating the bc3-bench binary")?;
     for t in &args.threads {
         let status = Command::new(&exe)
-            .args(["bench", "update", "--child", "--iters", &args.iters.to_string(), "--repeats", &args.repeats.to_string()])
+            .args([
+                "bench",
+                "update",
+                "--child",
+                "--iters",
+                &args.iters.to_string(),
+                "--repeats",
+                &args.repeats.to_string(),
+            ])
             .arg("--devices")
             .arg(args.devices.join(","))
             .env("RAYON_NUM_THREADS", t.to_string())

@@ -75,7 +75,11 @@ fn a_user_rule_replaces_the_target_rule_through_the_agent_builder() {
     let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let device = device_by_name("flex").unwrap();
     let space = BoxSpace::new(vec![-1.0], vec![1.0]);
-    let config = AgentConfig { hidden: vec![16], batch_size: 8, ..AgentConfig::bc3() };
+    let config = AgentConfig {
+        hidden: vec![16],
+        batch_size: 8,
+        ..AgentConfig::bc3()
+    };
     let mut agent = AgentBuilder::new(config)
         .target_rule(Box::new(Counting(calls.clone())))
         .build(2, &space, 0, &device)
@@ -83,11 +87,22 @@ fn a_user_rule_replaces_the_target_rule_through_the_agent_builder() {
     let mut buffer = ReplayBuffer::new(100, 2, 1, false);
     for i in 0..50 {
         let x = f64::from(i) / 50.0;
-        buffer.push(Transition { obs: &[x, -x], action: &[0.5], reward: x, next_obs: &[x, x], terminated: false, state: None });
+        buffer.push(Transition {
+            obs: &[x, -x],
+            action: &[0.5],
+            reward: x,
+            next_obs: &[x, x],
+            terminated: false,
+            state: None,
+        });
     }
     for _ in 0..3 {
         let m = agent.update(&buffer);
         assert!(m.critic_loss.is_finite());
     }
-    assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 3, "the user's rule must form every target");
+    assert_eq!(
+        calls.load(std::sync::atomic::Ordering::Relaxed),
+        3,
+        "the user's rule must form every target"
+    );
 }

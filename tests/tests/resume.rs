@@ -1,5 +1,5 @@
-//! Exact resume: 2N steps straight and N steps + checkpoint + resume (fresh agent, fresh envs)
-//! + N steps give identical metrics. Checkpoints from another algorithm, other dimensions or
+//! Exact resume: 2N steps straight, and N steps, checkpoint, resume (fresh agent, fresh envs),
+//! N steps, give identical metrics. Checkpoints from another algorithm, other dimensions or
 //! corrupted files are refused with a clear error, and nothing is overwritten.
 
 use bc3_agents::{
