@@ -71,6 +71,19 @@ pub struct AgentState {
 }
 
 impl AgentState {
+    /// An empty state for `config` at `updates`, to be filled by the agent's parts.
+    pub fn new(config: &AgentConfig, obs_dim: usize, act_dim: usize, updates: u64) -> Self {
+        Self {
+            config: config.clone(),
+            obs_dim,
+            act_dim,
+            modules: BTreeMap::new(),
+            optimizers: BTreeMap::new(),
+            rngs: BTreeMap::new(),
+            updates,
+        }
+    }
+
     /// Refuses a state taken from another algorithm or other dimensions.
     pub fn check_fits(&self, config: &AgentConfig, obs_dim: usize, act_dim: usize) -> Result<(), CheckpointError> {
         if self.obs_dim != obs_dim || self.act_dim != act_dim {

@@ -6,10 +6,7 @@
 //! 2. every `policy_delay` updates: actor maximises `agg_k Q_k(s, mu(s))` (TD3: Q_1), then
 //!    Polyak for actor and critic targets.
 
-use bc3_core::{
-    Aggregate, AggregateCtx, BaggingMode, BoxSpace, CriticEnsemble, CriticEnsembleConfig, DeterministicActor,
-    ReplayBuffer, soft_update,
-};
+use bc3_core::{Aggregate, BaggingMode, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -19,9 +16,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::agent::{Agent, UpdateMetrics};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
-use crate::critic::{critic_loss, critic_values, scalar, target_values};
+use crate::critic::scalar;
+use crate::critics::{Critics, adam};
 use crate::noise::normal;
-use crate::soft_ac::adam;
 
 /// TD3 / DDPG: deterministic tanh actor with a target copy, K-member critic ensemble.
 pub struct DeterministicActorCritic {
@@ -33,15 +30,8 @@ pub struct DeterministicActorCritic {
     actor_target: DeterministicActor,
     /// The actor without autodiff, refreshed after every actor step (acting).
     actor_eval: DeterministicActor,
-    critic: CriticEnsemble,
-    target: CriticEnsemble,
+    critics: Critics,
     actor_opt: ModuleOptimizer,
-    critic_opt: ModuleOptimizer,
-    target_rule: Box<dyn Aggregate>,
-    actor_rule: Box<dyn Aggregate>,
-    agg_ctx: AggregateCtx,
-    sample_rng: ChaCha8Rng,
-    noise_rng: ChaCha8Rng,
     updates: u64,
 }
 
@@ -67,27 +57,22 @@ impl DeterministicActorCritic {
             &mut init_rng,
             device,
         );
-        let critic = CriticEnsembleConfig {
-            members: config.members,
+        let critics = Critics::new(
+            &config,
             obs_dim,
             act_dim,
-            hidden: config.hidden.clone(),
-            activation: config.activation,
-        }
-        .init(&mut init_rng, device);
+            seed,
+            &mut init_rng,
+            device,
+            target_rule,
+            actor_rule,
+        );
         Self {
             actor_target: actor.valid(),
             actor_eval: actor.valid(),
-            target: critic.valid(),
             actor,
-            critic,
+            critics,
             actor_opt: adam(),
-            critic_opt: adam(),
-            target_rule,
-            actor_rule,
-            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
-            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
-            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
             updates: 0,
             device: device.clone(),
             obs_dim,
@@ -98,7 +83,7 @@ impl DeterministicActorCritic {
 
     /// The critic ensemble.
     pub fn critic(&self) -> &CriticEnsemble {
-        &self.critic
+        &self.critics.online
     }
 }
 
@@ -118,14 +103,14 @@ impl Agent for DeterministicActorCritic {
         let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
         let mut y = normalized(&self.actor_eval, obs);
         if explore && self.config.exploration_noise > 0.0 {
-            y = (y + normal(
-                &mut self.noise_rng,
+            let noise = normal(
+                &mut self.critics.noise_rng,
                 1,
                 self.act_dim,
                 self.config.exploration_noise,
                 &inner,
-            ))
-            .clamp(-1.0, 1.0);
+            );
+            y = (y + noise).clamp(-1.0, 1.0);
         }
         self.actor_eval.scaling.apply(y).into_data().iter::<f32>().collect()
     }
@@ -135,31 +120,19 @@ impl Agent for DeterministicActorCritic {
         let (k, n, gamma) = (c.members, c.batch_size, c.gamma);
         let inner = self.device.clone().inner();
 
-        // 1. Critics.
-        let batch = buffer.sample(c.bagging, k, n, &mut self.sample_rng, &self.device);
+        // 1. Critics, with target-policy smoothing (TD3) on the target actor's actions.
+        let batch = buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device);
         let rows = batch.obs.dims()[0];
-        let next_obs = batch.next_obs.clone().without_autodiff();
-        let mut y_next = normalized(&self.actor_target, next_obs);
+        let mut y_next = normalized(&self.actor_target, batch.next_obs.clone().without_autodiff());
         if c.target_noise > 0.0 {
-            let eps = normal(&mut self.noise_rng, rows, self.act_dim, c.target_noise, &inner)
+            let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, c.target_noise, &inner)
                 .clamp(-c.target_noise_clip, c.target_noise_clip);
             y_next = (y_next + eps).clamp(-1.0, 1.0);
         }
         let next_actions = self.actor_target.scaling.apply(y_next);
-        let q_next = target_values(
-            &self.target,
-            self.target_rule.as_ref(),
-            &mut self.agg_ctx,
-            &batch,
-            next_actions,
-        );
+        let q_next = self.critics.target_values(&batch, next_actions);
         let y = batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma;
-        let q = critic_values(&self.critic, &batch);
-        let q_mean = scalar(q.clone().without_autodiff().mean());
-        let loss = critic_loss(q, y, &batch);
-        let critic_loss_value = scalar(loss.clone().without_autodiff());
-        let grads = GradientsParams::from_grads(loss.backward(), &self.critic);
-        self.critic = self.critic_opt.step(c.critic_lr, self.critic.clone(), grads);
+        let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
         self.updates += 1;
 
         // 2. Delayed actor and target updates.
@@ -169,22 +142,21 @@ impl Agent for DeterministicActorCritic {
                 BaggingMode::Independent => batch.obs.clone().narrow(0, 0, n),
                 BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
             };
-            let q_pi = self
-                .critic
-                .clone()
-                .no_grad()
-                .forward_shared(obs.clone(), self.actor.forward(obs));
-            let actor_loss = self.actor_rule.aggregate(q_pi, &mut self.agg_ctx).mean().neg();
+            let actor_loss = self
+                .critics
+                .actor_value(obs.clone(), self.actor.forward(obs))
+                .mean()
+                .neg();
             actor_loss_value = Some(scalar(actor_loss.clone().without_autodiff()));
             let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
             self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
             self.actor_eval = self.actor.valid();
             self.actor_target = soft_update(self.actor_target.clone(), &self.actor, c.tau);
-            self.target = soft_update(self.target.clone(), &self.critic, c.tau);
+            self.critics.update_target(c.tau);
         }
 
         UpdateMetrics {
-            critic_loss: critic_loss_value / k as f64,
+            critic_loss,
             actor_loss: actor_loss_value,
             alpha_loss: None,
             alpha: None,
@@ -198,40 +170,24 @@ impl Agent for DeterministicActorCritic {
     }
 
     fn save_state(&self) -> AgentState {
-        let mut modules = std::collections::BTreeMap::new();
-        modules.insert("actor".into(), module_bytes(&self.actor));
-        modules.insert("actor_target".into(), module_bytes(&self.actor_target));
-        modules.insert("critic".into(), module_bytes(&self.critic));
-        modules.insert("target".into(), module_bytes(&self.target));
-        let mut optimizers = std::collections::BTreeMap::new();
-        optimizers.insert("actor".into(), optimizer_bytes(&self.actor_opt));
-        optimizers.insert("critic".into(), optimizer_bytes(&self.critic_opt));
-        let mut rngs = std::collections::BTreeMap::new();
-        rngs.insert("sample".into(), self.sample_rng.clone());
-        rngs.insert("noise".into(), self.noise_rng.clone());
-        rngs.insert("aggregate".into(), self.agg_ctx.rng.clone());
-        AgentState {
-            config: self.config.clone(),
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            modules,
-            optimizers,
-            rngs,
-            updates: self.updates,
-        }
+        let mut state = AgentState::new(&self.config, self.obs_dim, self.act_dim, self.updates);
+        self.critics.save(&mut state);
+        state.modules.insert("actor".into(), module_bytes(&self.actor));
+        state
+            .modules
+            .insert("actor_target".into(), module_bytes(&self.actor_target));
+        state
+            .optimizers
+            .insert("actor".into(), optimizer_bytes(&self.actor_opt));
+        state
     }
 
     fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
         state.check_fits(&self.config, self.obs_dim, self.act_dim)?;
+        self.critics.load(state)?;
         self.actor = load_module(self.actor.clone(), "actor", state)?;
         self.actor_target = load_module(self.actor_target.clone(), "actor_target", state)?;
-        self.critic = load_module(self.critic.clone(), "critic", state)?;
-        self.target = load_module(self.target.clone(), "target", state)?;
         self.actor_opt = load_optimizer(adam(), "actor", state)?;
-        self.critic_opt = load_optimizer(adam(), "critic", state)?;
-        self.sample_rng = state.rng("sample")?;
-        self.noise_rng = state.rng("noise")?;
-        self.agg_ctx.rng = state.rng("aggregate")?;
         self.actor_eval = self.actor.valid();
         self.updates = state.updates;
         Ok(())

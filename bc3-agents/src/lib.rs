@@ -11,6 +11,7 @@ pub mod builder;
 pub mod checkpoint;
 pub mod config;
 pub mod critic;
+pub mod critics;
 pub mod deterministic;
 pub mod events;
 pub mod noise;

@@ -7,13 +7,9 @@
 //! 3. temperature (if learned): `-log_alpha (log pi + target_entropy)`;
 //! 4. targets: Polyak towards the critics.
 
-use bc3_core::{
-    Aggregate, AggregateCtx, BaggingMode, BoxSpace, CriticEnsemble, CriticEnsembleConfig, ReplayBuffer,
-    SquashedGaussianActor, soft_update,
-};
+use bc3_core::{Aggregate, BaggingMode, BoxSpace, CriticEnsemble, ReplayBuffer, SquashedGaussianActor};
 use burn::module::{Module, Param};
-use burn::optim::ModuleOptimizer;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -21,7 +17,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::agent::{Agent, UpdateMetrics};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{AgentConfig, Temperature};
-use crate::critic::{critic_loss, critic_values, scalar, target_values};
+use crate::critic::scalar;
+use crate::critics::{Critics, adam};
 use crate::noise::normal;
 
 /// `log alpha` as a one-parameter module, so that Adam can step it.
@@ -40,24 +37,12 @@ pub struct SoftActorCritic {
     actor: SquashedGaussianActor,
     /// The actor without autodiff, refreshed after every actor step (acting and targets).
     actor_eval: SquashedGaussianActor,
-    critic: CriticEnsemble,
-    target: CriticEnsemble,
+    critics: Critics,
     log_alpha: LogAlpha,
     target_entropy: f64,
     actor_opt: ModuleOptimizer,
-    critic_opt: ModuleOptimizer,
     alpha_opt: Option<ModuleOptimizer>,
-    target_rule: Box<dyn Aggregate>,
-    actor_rule: Box<dyn Aggregate>,
-    agg_ctx: AggregateCtx,
-    sample_rng: ChaCha8Rng,
-    noise_rng: ChaCha8Rng,
     updates: u64,
-}
-
-/// Adam with torch's epsilon (burn's default is 1e-5).
-pub(crate) fn adam() -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(1e-8).init()
 }
 
 impl SoftActorCritic {
@@ -83,14 +68,16 @@ impl SoftActorCritic {
             &mut init_rng,
             device,
         );
-        let critic = CriticEnsembleConfig {
-            members: config.members,
+        let critics = Critics::new(
+            &config,
             obs_dim,
             act_dim,
-            hidden: config.hidden.clone(),
-            activation: config.activation,
-        }
-        .init(&mut init_rng, device);
+            seed,
+            &mut init_rng,
+            device,
+            target_rule,
+            actor_rule,
+        );
         let (initial_alpha, target_entropy, learned) = match config.temperature {
             Temperature::Fixed { alpha } => (alpha, 0.0, false),
             Temperature::Learned {
@@ -106,19 +93,12 @@ impl SoftActorCritic {
         };
         Self {
             actor_eval: actor.valid(),
-            target: critic.valid(),
             actor,
-            critic,
+            critics,
             log_alpha,
             target_entropy,
             actor_opt: adam(),
-            critic_opt: adam(),
             alpha_opt: learned.then(adam),
-            target_rule,
-            actor_rule,
-            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
-            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
-            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
             updates: 0,
             device: device.clone(),
             obs_dim,
@@ -137,7 +117,7 @@ impl SoftActorCritic {
 
     /// The critic ensemble (for value estimates, e.g. the bias experiment).
     pub fn critic(&self) -> &CriticEnsemble {
-        &self.critic
+        &self.critics.online
     }
 }
 
@@ -151,7 +131,7 @@ impl Agent for SoftActorCritic {
         let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
         let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
         let action = if explore {
-            let eps = normal(&mut self.noise_rng, 1, self.act_dim, 1.0, &inner);
+            let eps = normal(&mut self.critics.noise_rng, 1, self.act_dim, 1.0, &inner);
             self.actor_eval.sample(obs, eps).action
         } else {
             self.actor_eval.deterministic(obs)
@@ -166,35 +146,22 @@ impl Agent for SoftActorCritic {
         let inner = self.device.clone().inner();
 
         // 1. Critics: bagged mini-batches, target without autodiff.
-        let batch = buffer.sample(c.bagging, k, n, &mut self.sample_rng, &self.device);
+        let batch = buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device);
         let rows = batch.obs.dims()[0];
-        let eps = normal(&mut self.noise_rng, rows, self.act_dim, 1.0, &inner);
+        let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, 1.0, &inner);
         let next = self.actor_eval.sample(batch.next_obs.clone().without_autodiff(), eps);
-        let q_next = target_values(
-            &self.target,
-            self.target_rule.as_ref(),
-            &mut self.agg_ctx,
-            &batch,
-            next.action,
-        );
-        let soft_q_next = q_next - next.log_prob * alpha;
+        let soft_q_next = self.critics.target_values(&batch, next.action) - next.log_prob * alpha;
         let y =
             batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma;
-        let q = critic_values(&self.critic, &batch);
-        let q_mean = scalar(q.clone().without_autodiff().mean());
-        let loss = critic_loss(q, y, &batch);
-        let critic_loss_value = scalar(loss.clone().without_autodiff());
-        let grads = GradientsParams::from_grads(loss.backward(), &self.critic);
-        self.critic = self.critic_opt.step(c.critic_lr, self.critic.clone(), grads);
+        let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
 
         // 2. Actor on one fresh mini-batch; the critics are frozen (no weight gradients).
         let obs = buffer
-            .sample(BaggingMode::Shared, 1, n, &mut self.sample_rng, &self.device)
+            .sample(BaggingMode::Shared, 1, n, &mut self.critics.sample_rng, &self.device)
             .obs;
-        let eps = normal(&mut self.noise_rng, n, self.act_dim, 1.0, &self.device);
+        let eps = normal(&mut self.critics.noise_rng, n, self.act_dim, 1.0, &self.device);
         let pi = self.actor.sample(obs.clone(), eps);
-        let q_pi = self.critic.clone().no_grad().forward_shared(obs, pi.action);
-        let v = self.actor_rule.aggregate(q_pi, &mut self.agg_ctx);
+        let v = self.critics.actor_value(obs, pi.action);
         let log_prob = pi.log_prob;
         let actor_loss = (log_prob.clone() * alpha - v).mean();
         let actor_loss_value = scalar(actor_loss.clone().without_autodiff());
@@ -214,11 +181,11 @@ impl Agent for SoftActorCritic {
         });
 
         // 4. Target critics.
-        self.target = soft_update(self.target.clone(), &self.critic, c.tau);
+        self.critics.update_target(c.tau);
         self.updates += 1;
 
         UpdateMetrics {
-            critic_loss: critic_loss_value / k as f64,
+            critic_loss,
             actor_loss: Some(actor_loss_value),
             alpha_loss,
             alpha: Some(alpha),
@@ -232,46 +199,28 @@ impl Agent for SoftActorCritic {
     }
 
     fn save_state(&self) -> AgentState {
-        let mut modules = std::collections::BTreeMap::new();
-        modules.insert("actor".into(), module_bytes(&self.actor));
-        modules.insert("critic".into(), module_bytes(&self.critic));
-        modules.insert("target".into(), module_bytes(&self.target));
-        modules.insert("log_alpha".into(), module_bytes(&self.log_alpha));
-        let mut optimizers = std::collections::BTreeMap::new();
-        optimizers.insert("actor".into(), optimizer_bytes(&self.actor_opt));
-        optimizers.insert("critic".into(), optimizer_bytes(&self.critic_opt));
+        let mut state = AgentState::new(&self.config, self.obs_dim, self.act_dim, self.updates);
+        self.critics.save(&mut state);
+        state.modules.insert("actor".into(), module_bytes(&self.actor));
+        state.modules.insert("log_alpha".into(), module_bytes(&self.log_alpha));
+        state
+            .optimizers
+            .insert("actor".into(), optimizer_bytes(&self.actor_opt));
         if let Some(opt) = &self.alpha_opt {
-            optimizers.insert("alpha".into(), optimizer_bytes(opt));
+            state.optimizers.insert("alpha".into(), optimizer_bytes(opt));
         }
-        let mut rngs = std::collections::BTreeMap::new();
-        rngs.insert("sample".into(), self.sample_rng.clone());
-        rngs.insert("noise".into(), self.noise_rng.clone());
-        rngs.insert("aggregate".into(), self.agg_ctx.rng.clone());
-        AgentState {
-            config: self.config.clone(),
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            modules,
-            optimizers,
-            rngs,
-            updates: self.updates,
-        }
+        state
     }
 
     fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
         state.check_fits(&self.config, self.obs_dim, self.act_dim)?;
+        self.critics.load(state)?;
         self.actor = load_module(self.actor.clone(), "actor", state)?;
-        self.critic = load_module(self.critic.clone(), "critic", state)?;
-        self.target = load_module(self.target.clone(), "target", state)?;
         self.log_alpha = load_module(self.log_alpha.clone(), "log_alpha", state)?;
         self.actor_opt = load_optimizer(adam(), "actor", state)?;
-        self.critic_opt = load_optimizer(adam(), "critic", state)?;
         if self.alpha_opt.is_some() {
             self.alpha_opt = Some(load_optimizer(adam(), "alpha", state)?);
         }
-        self.sample_rng = state.rng("sample")?;
-        self.noise_rng = state.rng("noise")?;
-        self.agg_ctx.rng = state.rng("aggregate")?;
         self.actor_eval = self.actor.valid();
         self.updates = state.updates;
         Ok(())

@@ -1,0 +1,122 @@
+//! The critic side both families share: the online ensemble, its target copy, its optimiser,
+//! the two aggregation rules and the sampling/noise streams, with the update steps on them.
+
+use bc3_core::{Aggregate, AggregateCtx, Batch, CriticEnsemble, CriticEnsembleConfig, soft_update};
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
+use crate::config::AgentConfig;
+use crate::critic::{critic_loss, critic_values, scalar, target_values};
+
+/// Adam with torch's epsilon (burn's default is 1e-5).
+pub(crate) fn adam() -> ModuleOptimizer {
+    burn::optim::AdamConfig::new().with_epsilon(1e-8).init()
+}
+
+/// K critics, their Polyak target, and everything random about sampling them.
+pub struct Critics {
+    /// The trained ensemble.
+    pub online: CriticEnsemble,
+    /// Its Polyak average, without autodiff.
+    pub target: CriticEnsemble,
+    opt: ModuleOptimizer,
+    target_rule: Box<dyn Aggregate>,
+    actor_rule: Box<dyn Aggregate>,
+    agg_ctx: AggregateCtx,
+    /// Stream of the mini-batch indices.
+    pub sample_rng: ChaCha8Rng,
+    /// Stream of policy and smoothing noise.
+    pub noise_rng: ChaCha8Rng,
+}
+
+impl Critics {
+    /// Builds the ensemble from `init_rng`; the other streams derive from `seed`.
+    #[allow(clippy::too_many_arguments)] // one call site per family, every argument named there
+    pub fn new(
+        config: &AgentConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        init_rng: &mut ChaCha8Rng,
+        device: &Device,
+        target_rule: Box<dyn Aggregate>,
+        actor_rule: Box<dyn Aggregate>,
+    ) -> Self {
+        let online = CriticEnsembleConfig {
+            members: config.members,
+            obs_dim,
+            act_dim,
+            hidden: config.hidden.clone(),
+            activation: config.activation,
+        }
+        .init(init_rng, device);
+        Self {
+            target: online.valid(),
+            online,
+            opt: adam(),
+            target_rule,
+            actor_rule,
+            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
+            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
+            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
+        }
+    }
+
+    /// The target rule over the target critics at `(s', next_actions)`, `[B]`, no autodiff.
+    pub fn target_values(&mut self, batch: &Batch, next_actions: Tensor<2>) -> Tensor<1> {
+        target_values(
+            &self.target,
+            self.target_rule.as_ref(),
+            &mut self.agg_ctx,
+            batch,
+            next_actions,
+        )
+    }
+
+    /// One Adam step of every member towards `y`; returns (loss per member, mean estimate).
+    pub fn regress(&mut self, batch: &Batch, y: Tensor<1>, lr: f64) -> (f64, f64) {
+        let q = critic_values(&self.online, batch);
+        let q_mean = scalar(q.clone().without_autodiff().mean());
+        let loss = critic_loss(q, y, batch);
+        let loss_value = scalar(loss.clone().without_autodiff()) / batch.members as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.online);
+        self.online = self.opt.step(lr, self.online.clone(), grads);
+        (loss_value, q_mean)
+    }
+
+    /// The actor rule over the frozen critics (no weight gradients; gradients reach `actions`).
+    pub fn actor_value(&mut self, obs: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
+        let q = self.online.clone().no_grad().forward_shared(obs, actions);
+        self.actor_rule.aggregate(q, &mut self.agg_ctx)
+    }
+
+    /// `target <- (1 - tau) target + tau online`.
+    pub fn update_target(&mut self, tau: f64) {
+        self.target = soft_update(self.target.clone(), &self.online, tau);
+    }
+
+    /// Adds the critics, the optimiser and the streams to `state`.
+    pub fn save(&self, state: &mut AgentState) {
+        state.modules.insert("critic".into(), module_bytes(&self.online));
+        state.modules.insert("target".into(), module_bytes(&self.target));
+        state.optimizers.insert("critic".into(), optimizer_bytes(&self.opt));
+        state.rngs.insert("sample".into(), self.sample_rng.clone());
+        state.rngs.insert("noise".into(), self.noise_rng.clone());
+        state.rngs.insert("aggregate".into(), self.agg_ctx.rng.clone());
+    }
+
+    /// Restores what [`Critics::save`] stored.
+    pub fn load(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
+        self.online = load_module(self.online.clone(), "critic", state)?;
+        self.target = load_module(self.target.clone(), "target", state)?;
+        self.opt = load_optimizer(adam(), "critic", state)?;
+        self.sample_rng = state.rng("sample")?;
+        self.noise_rng = state.rng("noise")?;
+        self.agg_ctx.rng = state.rng("aggregate")?;
+        Ok(())
+    }
+}
