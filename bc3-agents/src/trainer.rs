@@ -221,6 +221,11 @@ impl<'a> Trainer<'a> {
         &self.config
     }
 
+    /// Extends (or shortens) the run, e.g. to continue a finished run for longer.
+    pub fn set_total_steps(&mut self, total_steps: u64) {
+        self.config.total_steps = total_steps;
+    }
+
     /// Env steps done.
     pub fn step(&self) -> u64 {
         self.state.step

@@ -6,6 +6,8 @@ mod bench_env;
 mod bench_update;
 mod demo;
 mod replay;
+mod sinks;
+mod train;
 
 use std::path::PathBuf;
 
@@ -27,6 +29,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Trains one run from a TOML config into a run directory (or resumes one).
+    Train(train::TrainArgs),
     /// Runs episodes of an environment with uniformly random actions and prints their returns.
     Demo(demo::DemoArgs),
     /// Replays actions from a given state and writes what each step returned.
@@ -65,6 +69,7 @@ enum BenchCommand {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Train(args) => train::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Replay {
             env,

@@ -1,0 +1,5 @@
+//! Where training events go: files in the run directory (always).
+
+pub mod files;
+
+pub use files::FileSink;
