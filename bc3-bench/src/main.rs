@@ -5,6 +5,7 @@ mod bench_ensemble;
 mod bench_env;
 mod bench_update;
 mod demo;
+mod eval;
 mod replay;
 mod sinks;
 mod train;
@@ -31,6 +32,8 @@ struct Cli {
 enum Command {
     /// Trains one run from a TOML config into a run directory (or resumes one).
     Train(train::TrainArgs),
+    /// Evaluates the deterministic policy of a run's last checkpoint.
+    Eval(eval::EvalArgs),
     /// Runs episodes of an environment with uniformly random actions and prints their returns.
     Demo(demo::DemoArgs),
     /// Replays actions from a given state and writes what each step returned.
@@ -70,6 +73,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Replay {
             env,

@@ -39,24 +39,61 @@ pub struct TrainArgs {
     /// Backend: flex or ndarray.
     #[arg(long, default_value = "flex")]
     device: String,
+    /// Overrides a config value, e.g. `--set agent.members=7 --set trainer.seed=3`
+    /// (validated like the file).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
 }
 
-/// Reads a run config, naming the file and the offending key on error.
-pub fn load_config(path: &Path) -> Result<RunConfig> {
+/// Reads a run config with `key=value` overrides, naming the file and the offending key on error.
+pub fn load_config(path: &Path, overrides: &[String]) -> Result<RunConfig> {
     let text = fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-    let run: RunConfig = toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
+    let mut value: toml::Table = toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
+    for item in overrides {
+        apply_override(&mut value, item).with_context(|| format!("invalid --set {item}"))?;
+    }
+    let run: RunConfig = value
+        .try_into()
+        .with_context(|| format!("invalid config {} (with --set overrides)", path.display()))?;
     run.agent
         .validate()
         .map_err(|e| anyhow::anyhow!("invalid config {}: {e}", path.display()))?;
     Ok(run)
 }
 
+/// Sets `a.b.c = value` in `table`; the value is TOML (`3`, `0.2`, `"mean"`, `[64, 64]`), or a
+/// bare string when it does not parse as TOML (`agent.target_rule=redq(2)`).
+fn apply_override(table: &mut toml::Table, item: &str) -> Result<()> {
+    let Some((key, raw)) = item.split_once('=') else {
+        bail!("expected KEY=VALUE")
+    };
+    let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().to_owned()));
+    let mut parts: Vec<&str> = key.trim().split('.').collect();
+    let last = parts
+        .pop()
+        .filter(|k| !k.is_empty())
+        .ok_or_else(|| anyhow::anyhow!("empty key"))?;
+    let mut node = table;
+    for part in parts {
+        node = node
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| anyhow::anyhow!("'{part}' is not a table"))?;
+    }
+    node.insert(last.to_owned(), value);
+    Ok(())
+}
+
 /// Runs the command.
 pub fn run(args: &TrainArgs) -> Result<()> {
     let (run_dir, mut run) = match (&args.resume, &args.config) {
-        (Some(dir), _) => (dir.clone(), load_config(&dir.join("config.toml"))?),
+        (Some(dir), _) => (dir.clone(), load_config(&dir.join("config.toml"), &[])?),
         (None, Some(path)) => {
-            let mut run = load_config(path)?;
+            let mut run = load_config(path, &args.overrides)?;
             if let Some(seed) = args.seed {
                 run.trainer.seed = seed;
             }

@@ -154,3 +154,72 @@ fn a_killed_run_resumes_from_its_last_checkpoint() {
     assert_eq!(evals.last().unwrap()[0], 6000);
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn set_overrides_are_validated_and_eval_reads_the_checkpoint() {
+    let dir = scratch("set");
+    let cfg = config(&dir, 800, 400);
+    let out = dir.join("runs");
+    let o = bc3_bench()
+        .arg("train")
+        .arg(&cfg)
+        .args([
+            "--set",
+            "agent.members=3",
+            "--set",
+            "agent.target_rule=redq(2)",
+            "--set",
+            "trainer.seed=4",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = out.join("quick").join("sac-Pendulum-v1-s4");
+    let resolved = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(
+        resolved.contains("members = 3") && resolved.contains("target_rule = \"redq(2)\""),
+        "{resolved}"
+    );
+
+    let o = bc3_bench()
+        .arg("train")
+        .arg(&cfg)
+        .args(["--set", "agent.memebers=3"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && msg.contains("memebers") && msg.contains("quick.toml"),
+        "{msg}"
+    );
+    let o = bc3_bench()
+        .arg("train")
+        .arg(&cfg)
+        .args(["--set", "agent.target_rule=median"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && msg.contains("median") && msg.contains("Grammar"),
+        "{msg}"
+    );
+
+    let o = bc3_bench()
+        .arg("eval")
+        .arg(&run)
+        .args(["--episodes", "2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("eval-checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(eval["step"], 800);
+    assert_eq!(eval["returns"].as_array().unwrap().len(), 2);
+    std::fs::remove_dir_all(dir).ok();
+}
