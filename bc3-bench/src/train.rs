@@ -5,13 +5,13 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use bc3_agents::{AgentBuilder, Checkpoint, RunConfig, Trainer};
+use bc3_agents::{AgentBuilder, Checkpoint, EventSink, RunConfig, Trainer};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
 use crate::replay::write_atomic;
-use crate::sinks::FileSink;
+use crate::sinks::{FileSink, ProgressSink};
 
 /// Arguments of `train`.
 #[derive(Debug, Args)]
@@ -39,6 +39,9 @@ pub struct TrainArgs {
     /// Backend: flex or ndarray.
     #[arg(long, default_value = "flex")]
     device: String,
+    /// No progress bar (batch jobs).
+    #[arg(long)]
+    quiet: bool,
     /// Overrides a config value, e.g. `--set agent.members=7 --set trainer.seed=3`
     /// (validated like the file).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -86,6 +89,17 @@ fn apply_override(table: &mut toml::Table, item: &str) -> Result<()> {
     }
     node.insert(last.to_owned(), value);
     Ok(())
+}
+
+/// Sends each event to several borrowed sinks.
+struct Fanout<'a>(Vec<&'a mut dyn EventSink>);
+
+impl EventSink for Fanout<'_> {
+    fn emit(&mut self, event: &bc3_agents::Event) {
+        for sink in self.0.iter_mut() {
+            sink.emit(event);
+        }
+    }
 }
 
 /// Runs the command.
@@ -143,9 +157,19 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     } else {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
-    let mut sink = FileSink::new(&run_dir, 10)?;
-    let result = trainer.run_with_checkpoints(&checkpoint_path, &mut sink);
-    sink.flush().ok();
+    let mut files = FileSink::new(&run_dir, 10)?;
+    let mut progress = (!args.quiet).then(|| ProgressSink::new(run.trainer.total_steps, trainer.step()));
+    let result = {
+        let mut sinks: Vec<&mut dyn EventSink> = vec![&mut files];
+        if let Some(p) = progress.as_mut() {
+            sinks.push(p);
+        }
+        trainer.run_with_checkpoints(&checkpoint_path, &mut Fanout(sinks))
+    };
+    files.flush().ok();
+    if let Some(p) = &progress {
+        p.finish();
+    }
     result?;
     let summary = trainer.summary();
     let final_eval = summary.evaluations.last().map(|e| e.1);
