@@ -1,6 +1,7 @@
 //! The small interface the trainer drives: act, update, and what an update reports.
 
 use bc3_core::ReplayBuffer;
+use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::checkpoint::{AgentState, CheckpointError};
 
@@ -60,4 +61,10 @@ pub trait Agent {
 
     /// Continues from a saved state; refuses one from another algorithm or other dimensions.
     fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError>;
+}
+
+/// One observation as a `[1, obs_dim]` f32 tensor on `device` (acting).
+pub(crate) fn obs_row(obs: &[f64], device: &Device) -> Tensor<2> {
+    let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
+    Tensor::from_data(TensorData::new(o, [1, obs.len()]), device)
 }

@@ -9,11 +9,11 @@
 use bc3_core::{Aggregate, BaggingMode, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::agent::{Agent, UpdateMetrics};
+use crate::agent::{Agent, UpdateMetrics, obs_row};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
 use crate::critic::scalar;
@@ -99,8 +99,7 @@ impl Agent for DeterministicActorCritic {
 
     fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32> {
         let inner = self.device.clone().inner();
-        let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
-        let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
+        let obs = obs_row(obs, &inner);
         let mut y = normalized(&self.actor_eval, obs);
         if explore && self.config.exploration_noise > 0.0 {
             let noise = normal(

@@ -14,7 +14,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::agent::{Agent, UpdateMetrics};
+use crate::agent::{Agent, UpdateMetrics, obs_row};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{AgentConfig, Temperature};
 use crate::critic::scalar;
@@ -128,8 +128,7 @@ impl Agent for SoftActorCritic {
 
     fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32> {
         let inner = self.device.clone().inner();
-        let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
-        let obs = Tensor::from_data(TensorData::new(o, [1, obs.len()]), &inner);
+        let obs = obs_row(obs, &inner);
         let action = if explore {
             let eps = normal(&mut self.critics.noise_rng, 1, self.act_dim, 1.0, &inner);
             self.actor_eval.sample(obs, eps).action

@@ -11,6 +11,18 @@ fn bc3_bench() -> Command {
     c
 }
 
+/// `bc3-bench train CONFIG EXTRA... --out OUT`, run to completion.
+fn train(cfg: &Path, extra: &[&str], out: &Path) -> std::process::Output {
+    bc3_bench()
+        .arg("train")
+        .arg(cfg)
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("bc3-train-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
@@ -70,13 +82,7 @@ fn a_run_writes_its_directory_and_refuses_to_overwrite() {
     assert_eq!(summary["steps"], 1000);
     assert_eq!(summary["updates"], 700);
 
-    let again = bc3_bench()
-        .arg("train")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let again = train(&cfg, &[], &out);
     assert!(!again.status.success());
     let msg = String::from_utf8_lossy(&again.stderr);
     assert!(
@@ -99,13 +105,7 @@ fn config_errors_name_the_key_and_the_file() {
         .unwrap()
         .replace("tau = 0.005", "tua = 0.005");
     std::fs::write(&cfg, text).unwrap();
-    let o = bc3_bench()
-        .arg("train")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("runs"))
-        .output()
-        .unwrap();
+    let o = train(&cfg, &[], &dir.join("runs"));
     assert!(!o.status.success());
     let msg = String::from_utf8_lossy(&o.stderr);
     assert!(msg.contains("tua") && msg.contains("quick.toml"), "{msg}");
@@ -160,21 +160,18 @@ fn set_overrides_are_validated_and_eval_reads_the_checkpoint() {
     let dir = scratch("set");
     let cfg = config(&dir, 800, 400);
     let out = dir.join("runs");
-    let o = bc3_bench()
-        .arg("train")
-        .arg(&cfg)
-        .args([
+    let o = train(
+        &cfg,
+        &[
             "--set",
             "agent.members=3",
             "--set",
             "agent.target_rule=redq(2)",
             "--set",
             "trainer.seed=4",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+        ],
+        &out,
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let run = out.join("quick").join("sac-Pendulum-v1-s4");
     let resolved = std::fs::read_to_string(run.join("config.toml")).unwrap();
@@ -183,27 +180,13 @@ fn set_overrides_are_validated_and_eval_reads_the_checkpoint() {
         "{resolved}"
     );
 
-    let o = bc3_bench()
-        .arg("train")
-        .arg(&cfg)
-        .args(["--set", "agent.memebers=3"])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = train(&cfg, &["--set", "agent.memebers=3"], &out);
     let msg = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && msg.contains("memebers") && msg.contains("quick.toml"),
         "{msg}"
     );
-    let o = bc3_bench()
-        .arg("train")
-        .arg(&cfg)
-        .args(["--set", "agent.target_rule=median"])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = train(&cfg, &["--set", "agent.target_rule=median"], &out);
     let msg = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && msg.contains("median") && msg.contains("Grammar"),
