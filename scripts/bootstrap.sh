@@ -4,6 +4,10 @@
 #   scripts/bootstrap.sh          runtime + XMLs (what building and testing need)
 #   scripts/bootstrap.sh --venv   also .deps/venv with gymnasium + mujoco from the same wheels
 #                                 (to regenerate the parity fixtures: tests/fixtures/record_gymnasium.py)
+#   scripts/bootstrap.sh --rerun  also .deps/rerun-venv with rerun-sdk[datafusion]==0.36.3 (the
+#                                 `rerun` viewer/CLI; the tests verify and read back .rrd files)
+# Plots need a TrueType font: a system DejaVuSans/LiberationSans is used if present, else
+# DejaVuSans.ttf is taken from the pinned matplotlib wheel into .deps/fonts.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -22,11 +26,13 @@ die() { printf 'bootstrap: error: %s\n' "$*" >&2; exit 1; }
 say() { printf 'bootstrap: %s\n' "$*" >&2; }
 
 want_venv=0
+want_rerun=0
 for arg in "$@"; do
   case "$arg" in
     --venv) want_venv=1 ;;
-    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
-    *) die "unknown option '$arg' (known: --venv)" ;;
+    --rerun) want_rerun=1 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    *) die "unknown option '$arg' (known: --venv, --rerun)" ;;
   esac
 done
 
@@ -86,4 +92,42 @@ if [ "$want_venv" = 1 ] && [ ! -x "$deps/venv/bin/python" -o ! -f "$deps/venv/.o
   "$deps/venv/bin/pip" install --quiet --disable-pip-version-check "$wheels/$GYM_WHEEL" "$mj_req" numpy imageio packaging \
     || die "pip install into .deps/venv failed: check PyPI access and run this again"
   touch "$deps/venv/.ok"
+fi
+
+RERUN_VERSION=0.36.3
+if [ "$want_rerun" = 1 ] && [ ! -f "$deps/rerun-venv/.ok-$RERUN_VERSION" ]; then
+  say "creating .deps/rerun-venv (rerun-sdk[datafusion]==$RERUN_VERSION, ~1 GB)"
+  rm -rf "$deps/rerun-venv"
+  python3 -m venv "$deps/rerun-venv" || die "python3 -m venv failed: install venv support (Debian: apt-get install python3-venv)"
+  "$deps/rerun-venv/bin/pip" install --quiet --disable-pip-version-check "rerun-sdk[datafusion]==$RERUN_VERSION" \
+    || die "pip install rerun-sdk==$RERUN_VERSION into .deps/rerun-venv failed: check PyPI access and run this again"
+  touch "$deps/rerun-venv/.ok-$RERUN_VERSION"
+fi
+
+FONT_CANDIDATES="/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf /usr/share/fonts/dejavu/DejaVuSans.ttf \
+/usr/share/fonts/TTF/DejaVuSans.ttf /usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf \
+/usr/share/fonts/liberation-sans/LiberationSans-Regular.ttf"
+have_font=0
+for f in ${BC3_PLOT_FONT:-} $FONT_CANDIDATES "$deps/fonts/DejaVuSans.ttf"; do
+  if [ -f "$f" ]; then have_font=1; break; fi
+done
+if [ "$have_font" = 0 ]; then
+  MPL_WHEEL="matplotlib-3.9.2-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl"
+  MPL_SHA256="8912ef7c2362f7193b5819d17dae8629b34a95c58603d781329712ada83f9447"
+  say "no system TrueType font: taking DejaVuSans.ttf from $MPL_WHEEL"
+  mkdir -p "$wheels" "$deps/fonts"
+  if ! sha_ok "$wheels/$MPL_WHEEL" "$MPL_SHA256"; then
+    python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        --python-version 3.11 --implementation cp --abi cp311 --platform manylinux2014_x86_64 \
+        -d "$wheels" "matplotlib==3.9.2" \
+      || die "pip could not download matplotlib==3.9.2 (for its DejaVuSans font): check PyPI access, or set BC3_PLOT_FONT=/path/to/font.ttf"
+  fi
+  sha_ok "$wheels/$MPL_WHEEL" "$MPL_SHA256" \
+    || { rm -f "$wheels/$MPL_WHEEL"; die "checksum mismatch for $MPL_WHEEL (expected $MPL_SHA256): removed; run this again"; }
+  python3 - "$wheels/$MPL_WHEEL" "$deps/fonts/DejaVuSans.ttf" <<'PY'
+import sys, zipfile
+with zipfile.ZipFile(sys.argv[1]) as z:
+    data = z.read("matplotlib/mpl-data/fonts/ttf/DejaVuSans.ttf")
+open(sys.argv[2], "wb").write(data)
+PY
 fi

@@ -1,10 +1,21 @@
 #!/usr/bin/env bash
 # The main job: bootstraps MuJoCo if needed, then runs bc3-bench (release build).
-#   scripts/run.sh                  the default job (a Hopper-v5 demo)
-#   scripts/run.sh <subcommand> ... any bc3-bench command, e.g. `bench env` or `replay ...`
+#   scripts/run.sh                  BC3 (paper preset) on Hopper-v5 for a quick look (15k env
+#                                   steps, ~5 min on 2 cores), then its plot: results in runs/readme/
+#   scripts/run.sh <subcommand> ... any bc3-bench command, e.g. `train CONFIG`, `plot`, `bench env`
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
-if [ "$#" -eq 0 ]; then set -- demo --env Hopper-v5 --episodes 5; fi
-exec cargo run --release --quiet -p bc3-bench -- "$@"
+if [ "$#" -gt 0 ]; then exec cargo run --release --quiet -p bc3-bench -- "$@"; fi
+cargo build --release --quiet -p bc3-bench
+bin="${CARGO_TARGET_DIR:-$root/target}/release/bc3-bench"
+run_dir=runs/readme/bc3-Hopper-v5-s0
+steps="${BC3_README_STEPS:-15000}"
+if [ -f "$run_dir/checkpoints/last.bc3" ]; then
+  "$bin" train --resume "$run_dir" --steps "$steps"   # finishes a killed run; no-op when done
+else
+  "$bin" train configs/paper/bc3-hopper.toml --steps "$steps" --name readme --force
+fi
+"$bin" plot runs/readme --out runs/readme/figure --title "BC3 on Hopper-v5 (paper preset, ${steps} steps)"
+echo "results: $run_dir/ (config.toml, eval.csv, metrics.csv, run.rrd, ...), runs/readme/figure.{png,svg,md}"

@@ -3,6 +3,7 @@
 use bc3_core::ReplayBuffer;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::bias::BatchPolicy;
 use crate::checkpoint::{AgentState, CheckpointError};
 
 /// Scalars one gradient update reports (SB3's logger names, without the `train/` prefix).
@@ -61,6 +62,31 @@ pub trait Agent {
 
     /// Continues from a saved state; refuses one from another algorithm or other dimensions.
     fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError>;
+
+    /// The critics' estimate Q(s, a) aggregated by the target rule (what the Bellman target
+    /// believes), for `obs` `[n, obs_dim]` and `actions` `[n, act_dim]`: `[n]`. Touches no
+    /// training stream (the bias experiment must not change the run).
+    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64>;
+
+    /// A frozen copy of the policy whose Q-function the critics learn (sampled for the
+    /// stochastic family, noise-free for the deterministic one), for batched rollouts.
+    fn rollout_policy(&self) -> Box<dyn BatchPolicy>;
+
+    /// Discount factor gamma.
+    fn gamma(&self) -> f64;
+
+    /// Entropy temperature alpha of the soft return (0 for the deterministic family).
+    fn entropy_coef(&self) -> f64;
+}
+
+/// `[n, values.len() / n]` f32 rows as a tensor on `device`.
+pub(crate) fn rows(values: &[f32], n: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(values.to_vec(), [n, values.len() / n.max(1)]), device)
+}
+
+/// A tensor's values as f64.
+pub(crate) fn to_f64(t: Tensor<1>) -> Vec<f64> {
+    t.into_data().iter::<f32>().map(f64::from).collect()
 }
 
 /// One observation as a `[1, obs_dim]` f32 tensor on `device` (acting).

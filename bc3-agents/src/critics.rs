@@ -8,6 +8,7 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::agent::{rows, to_f64};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
 use crate::critic::{critic_loss, critic_values, scalar, target_values};
@@ -92,6 +93,17 @@ impl Critics {
     pub fn actor_value(&mut self, obs: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
         let q = self.online.clone().no_grad().forward_shared(obs, actions);
         self.actor_rule.aggregate(q, &mut self.agg_ctx)
+    }
+
+    /// The target rule over the online critics at `(obs, actions)` (`[n, *]` rows), without
+    /// autodiff and with its own aggregation stream: `[n]`.
+    pub fn estimate(&self, obs: &[f32], actions: &[f32], n: usize, device: &Device) -> Vec<f64> {
+        let q = self
+            .online
+            .valid()
+            .forward_shared(rows(obs, n, device), rows(actions, n, device));
+        let mut ctx = AggregateCtx::new(0xe57);
+        to_f64(self.target_rule.aggregate(q, &mut ctx))
     }
 
     /// `target <- (1 - tau) target + tau online`.

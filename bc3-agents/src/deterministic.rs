@@ -13,7 +13,8 @@ use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::agent::{Agent, UpdateMetrics, obs_row};
+use crate::agent::{Agent, UpdateMetrics, obs_row, rows};
+use crate::bias::BatchPolicy;
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
 use crate::critic::scalar;
@@ -190,5 +191,48 @@ impl Agent for DeterministicActorCritic {
         self.actor_eval = self.actor.valid();
         self.updates = state.updates;
         Ok(())
+    }
+
+    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64> {
+        self.critics.estimate(obs, actions, n, &self.device.clone().inner())
+    }
+
+    fn rollout_policy(&self) -> Box<dyn BatchPolicy> {
+        Box::new(NoiseFreePolicy {
+            actor: self.actor_eval.clone(),
+            device: self.device.clone().inner(),
+        })
+    }
+
+    fn gamma(&self) -> f64 {
+        self.config.gamma
+    }
+
+    fn entropy_coef(&self) -> f64 {
+        0.0
+    }
+}
+
+/// The deterministic actor without exploration noise (bias rollouts).
+struct NoiseFreePolicy {
+    actor: DeterministicActor,
+    device: Device,
+}
+
+impl BatchPolicy for NoiseFreePolicy {
+    fn noise_dim(&self) -> usize {
+        0
+    }
+
+    fn act(&mut self, obs: &[f32], n: usize, _noise: &[f32]) -> (Vec<f32>, Vec<f64>) {
+        let a = self.actor.forward(rows(obs, n, &self.device));
+        (a.into_data().iter::<f32>().collect(), vec![0.0; n])
+    }
+
+    fn boxed_clone(&self) -> Box<dyn BatchPolicy> {
+        Box::new(Self {
+            actor: self.actor.clone(),
+            device: self.device.clone(),
+        })
     }
 }

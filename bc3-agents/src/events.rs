@@ -1,6 +1,9 @@
 //! What the trainer reports, as typed events fanned out to sinks (files, Rerun, tests).
 
+use bc3_core::{BodyPose, GeomShape};
+
 use crate::agent::UpdateMetrics;
+use crate::bias::BiasReport;
 
 /// One thing that happened during training.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,6 +37,20 @@ pub enum Event {
         /// Every episode's return.
         returns: Vec<f64>,
     },
+    /// One deterministic episode recorded as body poses (every `video_every` env steps).
+    Rollout {
+        /// Env steps of training so far.
+        step: u64,
+        /// The recorded episode.
+        rollout: Rollout,
+    },
+    /// A measurement of the critic's estimation bias (every `bias_every` env steps).
+    Bias {
+        /// Env steps so far.
+        step: u64,
+        /// What was measured.
+        report: BiasReport,
+    },
     /// Throughput since the previous report.
     Throughput {
         /// Env steps so far.
@@ -41,6 +58,21 @@ pub enum Event {
         /// Env steps per wall-clock second.
         steps_per_s: f64,
     },
+}
+
+/// A recorded episode of the deterministic policy, for 3-D viewers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    /// Body names, `[nbody]` (body 0 is the world).
+    pub body_names: Vec<String>,
+    /// The geoms to draw, attached to bodies.
+    pub geoms: Vec<GeomShape>,
+    /// World poses, `[T + 1][nbody]`: the reset state, then after every step.
+    pub frames: Vec<Vec<BodyPose>>,
+    /// Seconds of simulated time per frame.
+    pub dt: f64,
+    /// Undiscounted return of the episode.
+    pub ret: f64,
 }
 
 /// Receives events; a sink never stops training.

@@ -7,6 +7,7 @@
 //! - [`events`]: typed events and the [`EventSink`] trait.
 
 pub mod agent;
+pub mod bias;
 pub mod builder;
 pub mod checkpoint;
 pub mod config;
@@ -20,11 +21,12 @@ pub mod soft_ac;
 pub mod trainer;
 
 pub use agent::{Agent, UpdateMetrics};
+pub use bias::{BatchPolicy, BiasConfig, BiasError, BiasReport, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
 pub use config::{ActorKind, AgentConfig, Temperature};
 pub use deterministic::DeterministicActorCritic;
-pub use events::{Event, EventSink, MemorySink};
+pub use events::{Event, EventSink, MemorySink, Rollout};
 pub use run_config::RunConfig;
 pub use soft_ac::SoftActorCritic;
-pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, train};
+pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, record_rollout, train};

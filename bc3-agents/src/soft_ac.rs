@@ -14,7 +14,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::agent::{Agent, UpdateMetrics, obs_row};
+use crate::agent::{Agent, UpdateMetrics, obs_row, rows, to_f64};
+use crate::bias::BatchPolicy;
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{AgentConfig, Temperature};
 use crate::critic::scalar;
@@ -223,5 +224,53 @@ impl Agent for SoftActorCritic {
         self.actor_eval = self.actor.valid();
         self.updates = state.updates;
         Ok(())
+    }
+
+    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64> {
+        self.critics.estimate(obs, actions, n, &self.device.clone().inner())
+    }
+
+    fn rollout_policy(&self) -> Box<dyn BatchPolicy> {
+        Box::new(SampledPolicy {
+            actor: self.actor_eval.clone(),
+            device: self.device.clone().inner(),
+            act_dim: self.act_dim,
+        })
+    }
+
+    fn gamma(&self) -> f64 {
+        self.config.gamma
+    }
+
+    fn entropy_coef(&self) -> f64 {
+        self.alpha()
+    }
+}
+
+/// The squashed-Gaussian policy sampled with given noise (bias rollouts).
+struct SampledPolicy {
+    actor: SquashedGaussianActor,
+    device: Device,
+    act_dim: usize,
+}
+
+impl BatchPolicy for SampledPolicy {
+    fn noise_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    fn act(&mut self, obs: &[f32], n: usize, noise: &[f32]) -> (Vec<f32>, Vec<f64>) {
+        let s = self
+            .actor
+            .sample(rows(obs, n, &self.device), rows(noise, n, &self.device));
+        (s.action.into_data().iter::<f32>().collect(), to_f64(s.log_prob))
+    }
+
+    fn boxed_clone(&self) -> Box<dyn BatchPolicy> {
+        Box::new(Self {
+            actor: self.actor.clone(),
+            device: self.device.clone(),
+            act_dim: self.act_dim,
+        })
     }
 }

@@ -10,8 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
+use crate::bias::{BiasConfig, BiasError, EnvFactory, measure_agent_bias};
 use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
-use crate::events::{Event, EventSink};
+use crate::events::{Event, EventSink, Rollout};
 
 /// The loop's schedule (paper protocol: evaluate every 1000 steps over 10 episodes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,6 +36,21 @@ pub struct TrainerConfig {
     /// a checkpoint path is given.
     #[serde(default)]
     pub checkpoint_every: u64,
+    /// Record one deterministic episode as body poses every this many env steps (0: never),
+    /// for 3-D viewers (the Rerun sink).
+    #[serde(default)]
+    pub video_every: u64,
+    /// Measure the critic's estimation bias every this many env steps (0: never; paper:
+    /// 100000). Implies `keep_states`.
+    #[serde(default)]
+    pub bias_every: u64,
+    /// Keep every transition's simulator state in the replay buffer, so that `bc3-bench bias`
+    /// can measure a checkpoint later (costs ~0.2-1.6 KB per transition, task-dependent).
+    #[serde(default)]
+    pub keep_states: bool,
+    /// Pairs, rollouts and threads of each bias measurement.
+    #[serde(default)]
+    pub bias: BiasConfig,
 }
 
 impl Default for TrainerConfig {
@@ -48,6 +64,10 @@ impl Default for TrainerConfig {
             buffer_capacity: ReplayBuffer::DEFAULT_CAPACITY,
             seed: 0,
             checkpoint_every: 100_000,
+            video_every: 0,
+            bias_every: 0,
+            keep_states: false,
+            bias: BiasConfig::default(),
         }
     }
 }
@@ -79,6 +99,14 @@ pub enum TrainError {
         value: f64,
         /// The newest checkpoint written before the divergence (step, path).
         last_good: Option<(u64, std::path::PathBuf)>,
+    },
+    /// The bias measurement failed.
+    #[error("bias measurement at env step {step} failed: {source}")]
+    Bias {
+        /// Env step.
+        step: u64,
+        /// Why.
+        source: BiasError,
     },
     /// A checkpoint could not be written.
     #[error(transparent)]
@@ -133,6 +161,30 @@ pub fn evaluate(
     Ok((mean, var.sqrt(), returns))
 }
 
+/// One deterministic episode of `agent` on `env` (reset with `seed`), recorded as body poses.
+pub fn record_rollout(agent: &mut dyn Agent, env: &mut dyn Env, seed: u64) -> Result<Rollout, EnvError> {
+    let mut obs = env.reset(Some(seed));
+    let mut frames = vec![env.body_poses()];
+    let mut ret = 0.0;
+    loop {
+        let a = agent.act(&obs, false);
+        let s = env.step(&a)?;
+        ret += s.reward;
+        frames.push(env.body_poses());
+        if s.done() {
+            break;
+        }
+        obs = s.obs;
+    }
+    Ok(Rollout {
+        body_names: env.body_names(),
+        geoms: env.geoms(),
+        frames,
+        dt: env.dt(),
+        ret,
+    })
+}
+
 /// The loop with its state: start fresh with [`Trainer::new`], or continue a saved run with
 /// [`Trainer::resume`]; [`Trainer::run_until`] advances it, [`Trainer::save`] checkpoints it.
 pub struct Trainer<'a> {
@@ -145,6 +197,8 @@ pub struct Trainer<'a> {
     clock: (Instant, u64),
     /// Where and at which step the newest checkpoint was written.
     last_checkpoint: Option<(u64, std::path::PathBuf)>,
+    /// Makes env copies for the bias rollouts.
+    env_factory: Option<Box<EnvFactory<'a>>>,
 }
 
 impl<'a> Trainer<'a> {
@@ -159,7 +213,7 @@ impl<'a> Trainer<'a> {
             config.buffer_capacity,
             env.observation_space().dim(),
             env.action_space().dim(),
-            false,
+            config.keep_states || config.bias_every > 0,
         );
         let obs = env.reset(Some(config.seed));
         let state = LoopState {
@@ -181,6 +235,7 @@ impl<'a> Trainer<'a> {
             state,
             clock: (Instant::now(), 0),
             last_checkpoint: None,
+            env_factory: None,
         }
     }
 
@@ -213,7 +268,36 @@ impl<'a> Trainer<'a> {
             state: checkpoint.state,
             clock: (Instant::now(), step),
             last_checkpoint: None,
+            env_factory: None,
         })
+    }
+
+    /// Gives the trainer a way to make copies of its env (same task, any seed): the bias
+    /// measurement (`bias_every`) rolls out from stored states in such copies.
+    pub fn set_env_factory(&mut self, factory: Box<EnvFactory<'a>>) {
+        self.env_factory = Some(factory);
+    }
+
+    /// The agent being trained.
+    pub fn agent(&self) -> &dyn Agent {
+        &*self.agent
+    }
+
+    /// Measures the bias now (see [`crate::bias`]), with the trainer's env factory.
+    pub fn measure_bias(&self) -> Result<crate::BiasReport, TrainError> {
+        let step = self.state.step;
+        let factory = self.env_factory.as_deref().ok_or_else(|| TrainError::Bias {
+            step,
+            source: BiasError::MakeEnv("the trainer has no env factory (Trainer::set_env_factory)".into()),
+        })?;
+        measure_agent_bias(
+            &*self.agent,
+            &self.buffer,
+            factory,
+            &self.config.bias,
+            self.config.seed ^ step.wrapping_mul(0x2545_f491_4f6c_dd1d),
+        )
+        .map_err(|source| TrainError::Bias { step, source })
     }
 
     /// The loop's schedule.
@@ -291,6 +375,7 @@ impl<'a> Trainer<'a> {
             } else {
                 self.agent.act(&self.state.obs, true)
             };
+            let pre_state = self.buffer.keeps_states().then(|| self.env.snapshot());
             let s = self
                 .env
                 .step(&action)
@@ -302,7 +387,7 @@ impl<'a> Trainer<'a> {
                 reward: s.reward,
                 next_obs: &s.obs,
                 terminated: s.terminated,
-                state: None,
+                state: pre_state.as_ref(),
             });
             self.state.episode_return += s.reward;
             self.state.episode_len += 1;
@@ -359,6 +444,15 @@ impl<'a> Trainer<'a> {
                     steps_per_s: (step - self.clock.1) as f64 / elapsed.max(1e-9),
                 });
                 self.clock = (Instant::now(), step);
+            }
+            if self.config.video_every > 0 && step.is_multiple_of(self.config.video_every) {
+                let rollout = record_rollout(self.agent, self.eval_env, eval_seed.wrapping_add(0x71de0))
+                    .map_err(|source| TrainError::Env { step, source })?;
+                sink.emit(&Event::Rollout { step, rollout });
+            }
+            if self.config.bias_every > 0 && step.is_multiple_of(self.config.bias_every) {
+                let report = self.measure_bias()?;
+                sink.emit(&Event::Bias { step, report });
             }
         }
         Ok(())

@@ -1,13 +1,17 @@
-//! `bc3-bench`: the command users run. Subcommands: `demo` (an env with random actions),
-//! `replay` (debug an env from a given state), `bench env` (env steps/s), `bench ensemble` (critic ensemble speed).
+//! `bc3-bench`: the command users run: `train`, `eval`, `bias`, `sweep`, `plot`, `demo`,
+//! `replay`, and the speed benchmarks `bench env | ensemble | update`.
 
 mod bench_ensemble;
 mod bench_env;
 mod bench_update;
+mod bias_cmd;
 mod demo;
 mod eval;
+mod plot;
 mod replay;
+mod results;
 mod sinks;
+mod sweep;
 mod train;
 
 use std::path::PathBuf;
@@ -34,6 +38,12 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluates the deterministic policy of a run's last checkpoint.
     Eval(eval::EvalArgs),
+    /// Measures the critic's estimation bias on a run's last checkpoint (paper Figure 1).
+    Bias(bias_cmd::BiasArgs),
+    /// Runs a grid of runs (configs x seeds) as parallel processes, or writes a SLURM script.
+    Sweep(sweep::SweepArgs),
+    /// Learning curves (mean +- std over seeds) and a results table from run directories.
+    Plot(plot::PlotArgs),
     /// Runs episodes of an environment with uniformly random actions and prints their returns.
     Demo(demo::DemoArgs),
     /// Replays actions from a given state and writes what each step returned.
@@ -74,6 +84,9 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Bias(args) => bias_cmd::run(&args),
+        Command::Sweep(args) => sweep::run(&args),
+        Command::Plot(args) => plot::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Replay {
             env,

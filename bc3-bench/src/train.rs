@@ -11,7 +11,7 @@ use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
 use crate::replay::write_atomic;
-use crate::sinks::{FileSink, ProgressSink};
+use crate::sinks::{FileSink, ProgressSink, RerunMode, RerunSink};
 
 /// Arguments of `train`.
 #[derive(Debug, Args)]
@@ -39,6 +39,11 @@ pub struct TrainArgs {
     /// Backend: flex or ndarray.
     #[arg(long, default_value = "flex")]
     device: String,
+    /// Rerun: `save` (default: the run directory's run.rrd), `spawn` (also start a viewer),
+    /// `connect[=URL]` (also stream to a running viewer), or `off`. Every mode but `off`
+    /// writes run.rrd.
+    #[arg(long, default_value = "save", value_parser = clap::value_parser!(RerunMode))]
+    rerun: RerunMode,
     /// No progress bar (batch jobs).
     #[arg(long)]
     quiet: bool,
@@ -141,6 +146,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if args.resume.is_some() && args.steps.is_some() {
         run.trainer.total_steps = args.steps.unwrap_or(run.trainer.total_steps);
     }
+    crate::sinks::rerun::check_mode(&args.rerun)?;
     let device = device_by_name(&args.device)?;
     let mut env = make(&run.env, &EnvOptions::default())?;
     let mut eval_env = make(&run.env, &EnvOptions::default())?;
@@ -157,16 +163,31 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     } else {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
+    let env_id = run.env.clone();
+    trainer.set_env_factory(Box::new(move || {
+        make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
+    }));
+    let recording = run_dir
+        .file_name()
+        .map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
+    let mut rerun = RerunSink::new(&args.rerun, &run_dir, &recording, 10)?;
     let mut files = FileSink::new(&run_dir, 10)?;
     let mut progress = (!args.quiet).then(|| ProgressSink::new(run.trainer.total_steps, trainer.step()));
     let result = {
         let mut sinks: Vec<&mut dyn EventSink> = vec![&mut files];
+        if let Some(r) = rerun.as_mut() {
+            sinks.push(r);
+        }
         if let Some(p) = progress.as_mut() {
             sinks.push(p);
         }
         trainer.run_with_checkpoints(&checkpoint_path, &mut Fanout(sinks))
     };
     files.flush().ok();
+    let recorded = rerun.take().map(|r| {
+        r.finish();
+        r.path().display().to_string()
+    });
     if let Some(p) = &progress {
         p.finish();
     }
@@ -189,11 +210,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
     println!(
-        "{}: {} steps, final evaluation {:?}; results in {}",
+        "{}: {} steps, final evaluation {:?}; results in {}{}",
         run.agent.name,
         summary.steps,
         final_eval,
-        run_dir.display()
+        run_dir.display(),
+        recorded.map_or_else(String::new, |p| format!(" (Rerun recording {p})"))
     );
     Ok(())
 }

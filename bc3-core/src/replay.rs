@@ -192,6 +192,11 @@ impl ReplayBuffer {
         self.rewards[i]
     }
 
+    /// Row `i`'s next observation.
+    pub fn next_obs(&self, i: usize) -> &[f32] {
+        &self.next_obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
     /// Row `i`'s observation.
     pub fn obs(&self, i: usize) -> &[f32] {
         &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
@@ -200,6 +205,11 @@ impl ReplayBuffer {
     /// Row `i`'s action.
     pub fn action(&self, i: usize) -> &[f32] {
         &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+    }
+
+    /// Whether each transition's simulator state is kept (the bias experiment needs it).
+    pub fn keeps_states(&self) -> bool {
+        self.states.is_some()
     }
 
     /// Row `i`'s simulator state, if the buffer keeps them.

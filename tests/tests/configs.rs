@@ -6,7 +6,7 @@ use bc3_agents::RunConfig;
 fn every_shipped_config_is_valid() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let mut seen = 0;
-    for dir in ["quick", "paper"] {
+    for dir in ["quick", "paper", "ablations"] {
         for entry in std::fs::read_dir(root.join(dir)).unwrap() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
@@ -25,7 +25,7 @@ fn every_shipped_config_is_valid() {
             }
         }
     }
-    assert!(seen >= 6, "only {seen} configs found");
+    assert!(seen >= 4 + 25 + 12, "only {seen} configs found");
 }
 
 #[test]
@@ -48,4 +48,62 @@ fn the_paper_presets_differ_only_in_the_documented_alpha() {
     let (table, text) = (load("bc3-hopper"), load("bc3-text-alpha-hopper"));
     assert_eq!(table.agent, bc3_agents::AgentConfig::bc3());
     assert_eq!(text.agent, bc3_agents::AgentConfig::bc3_text_alpha());
+}
+
+fn load(rel: &str) -> RunConfig {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(rel);
+    toml::from_str(&std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+const TASKS: [(&str, &str); 6] = [
+    ("hopper", "Hopper-v5"),
+    ("walker2d", "Walker2d-v5"),
+    ("halfcheetah", "HalfCheetah-v5"),
+    ("ant", "Ant-v5"),
+    ("humanoid", "Humanoid-v5"),
+    ("humanoidstandup", "HumanoidStandup-v5"),
+];
+
+#[test]
+fn every_paper_preset_is_its_algorithms_preset_on_its_task() {
+    for algo in ["bc3", "sac", "td3", "ddpg"] {
+        for (file, env) in TASKS {
+            let run = load(&format!("paper/{algo}-{file}.toml"));
+            assert_eq!(run.env, env, "paper/{algo}-{file}");
+            assert_eq!(
+                run.agent,
+                bc3_agents::AgentConfig::preset(algo).unwrap(),
+                "paper/{algo}-{file}"
+            );
+            assert_eq!(run.trainer.total_steps, 1_000_000);
+            assert_eq!((run.trainer.eval_every, run.trainer.eval_episodes), (1000, 10));
+            assert_eq!(run.trainer.buffer_capacity, 1_000_000);
+        }
+    }
+}
+
+#[test]
+fn the_ablations_change_only_what_they_ablate() {
+    for (file, env) in &TASKS[3..] {
+        let paper = load(&format!("paper/bc3-{file}.toml"));
+        let random_init = load(&format!("ablations/bc3-random-init-{file}.toml"));
+        assert_eq!(random_init.env, *env);
+        assert_eq!(random_init.agent.bagging, bc3_core::BaggingMode::Shared);
+        let mut expected = paper.agent.clone();
+        expected.name = "bc3-random-init".into();
+        expected.bagging = bc3_core::BaggingMode::Shared;
+        assert_eq!(random_init.agent, expected);
+        assert_eq!(random_init.trainer, paper.trainer);
+        for k in [2, 5, 7] {
+            let run = load(&format!("ablations/bc3-k{k}-{file}.toml"));
+            let mut expected = paper.agent.clone();
+            expected.name = format!("bc3-k{k}");
+            expected.members = k;
+            assert_eq!(run.agent, expected);
+            assert_eq!(run.trainer, paper.trainer);
+        }
+    }
 }

@@ -25,6 +25,7 @@ fn short_run(agent: AgentConfig, seed: u64) -> Result<Vec<Event>, TrainError> {
         buffer_capacity: 10_000,
         seed,
         checkpoint_every: 0,
+        ..TrainerConfig::default()
     };
     let mut sink = MemorySink::default();
     train(&trainer, agent.as_mut(), env.as_mut(), eval_env.as_mut(), &mut sink)?;
@@ -74,6 +75,7 @@ fn a_diverging_loss_stops_the_run_with_its_step_and_name_after_saving_the_last_g
         buffer_capacity: 10_000,
         seed: 1,
         checkpoint_every: 300,
+        ..TrainerConfig::default()
     };
     let dir = std::env::temp_dir().join(format!("bc3-diverge-{}", std::process::id()));
     let path = dir.join("checkpoint.bc3");

@@ -20,6 +20,7 @@ fn trainer_config() -> TrainerConfig {
         buffer_capacity: 10_000,
         seed: 3,
         checkpoint_every: 0,
+        ..TrainerConfig::default()
     }
 }
 

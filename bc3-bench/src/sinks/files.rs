@@ -1,16 +1,20 @@
 //! The run directory's CSV files: `metrics.csv` (per-update scalars, every `decimate`-th
-//! update), `episodes.csv`, `eval.csv` (step, mean, std, every episode's return).
+//! update), `episodes.csv`, `eval.csv` (step, mean, std, every episode's return), and for runs
+//! that measure it `bias.csv` (one row per measurement) with `bias-pairs.csv` (every pair).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use bc3_agents::{Event, EventSink};
+use bc3_agents::{BiasReport, Event, EventSink};
+
+use crate::results::BIAS_HEADER;
 
 /// Appends events to the run directory's CSV files (appending, so a resumed run continues
 /// them). A write error is reported once on stderr and never stops training.
 pub struct FileSink {
+    dir: std::path::PathBuf,
     metrics: BufWriter<File>,
     episodes: BufWriter<File>,
     eval: BufWriter<File>,
@@ -37,6 +41,7 @@ impl FileSink {
     /// Opens (or continues) the CSV files in `dir`; update scalars are kept every `decimate`-th update.
     pub fn new(dir: &Path, decimate: u64) -> Result<Self> {
         Ok(Self {
+            dir: dir.to_owned(),
             metrics: open(
                 dir,
                 "metrics.csv",
@@ -78,6 +83,7 @@ impl FileSink {
                 // Evaluations are rare: make everything so far durable.
                 self.flush()
             }
+            Event::Bias { step, report } => append_bias(&self.dir, *step, report),
             _ => Ok(()),
         }
     }
@@ -99,4 +105,42 @@ impl EventSink for FileSink {
             eprintln!("warning: writing the run's CSV files failed ({e}); training goes on");
         }
     }
+}
+
+/// Appends one measurement to `dir/bias.csv` and its pairs to `dir/bias-pairs.csv`, durably.
+pub fn append_bias(dir: &Path, step: u64, r: &BiasReport) -> std::io::Result<()> {
+    let mut w = open_io(dir, "bias.csv", BIAS_HEADER)?;
+    writeln!(
+        w,
+        "{step},{},{},{},{},{},{},{},{},{},{},{}",
+        r.pairs,
+        r.rollouts,
+        r.estimate,
+        r.true_value,
+        r.bias,
+        r.normalized_bias_mean,
+        r.normalized_bias_std,
+        r.soft_true_value,
+        r.soft_bias,
+        r.true_value_sem,
+        r.seconds
+    )?;
+    w.flush()?;
+    let mut w = open_io(
+        dir,
+        "bias-pairs.csv",
+        "step,index,estimate,true_mean,true_std,soft_mean",
+    )?;
+    for p in &r.per_pair {
+        writeln!(
+            w,
+            "{step},{},{},{},{},{}",
+            p.index, p.estimate, p.true_mean, p.true_std, p.soft_mean
+        )?;
+    }
+    w.flush()
+}
+
+fn open_io(dir: &Path, name: &str, header: &str) -> std::io::Result<BufWriter<File>> {
+    open(dir, name, header).map_err(std::io::Error::other)
 }

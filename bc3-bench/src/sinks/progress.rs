@@ -36,7 +36,14 @@ impl EventSink for ProgressSink {
                 self.bar.set_position(*step);
                 self.bar.set_message(format!("last eval {mean:.1}"));
             }
-            Event::Throughput { .. } => {}
+            Event::Bias { step, report } => {
+                self.bar.set_position(*step);
+                self.bar.println(format!(
+                    "step {step}: critic estimate {:.2}, true value {:.2}, bias {:+.2} ({:.0} s)",
+                    report.estimate, report.true_value, report.bias, report.seconds
+                ));
+            }
+            Event::Throughput { .. } | Event::Rollout { .. } => {}
         }
     }
 }

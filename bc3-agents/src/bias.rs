@@ -1,0 +1,442 @@
+//! The estimation-bias experiment (the paper's Figure 1, REDQ's normalised bias) for any agent:
+//! sample stored state-action pairs, ask the critic for Q(s, a), and compare with Monte-Carlo
+//! returns of the current policy restarted from the stored simulator state.
+//!
+//! Rollouts run vectorised: each worker thread owns `lanes` env copies stepped in lockstep with
+//! one batched actor forward per step, and refills a lane from a shared job counter as soon as
+//! its episode ends, so both cores stay busy until the last rollout.
+//!
+//! True values are discounted returns until termination or the episode's own time limit (the
+//! stored state carries the time-limit counter), as in the paper and in REDQ. A critic that
+//! bootstraps through truncations therefore looks optimistic on pairs close to the limit.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use bc3_core::{Env, EnvError, ReplayBuffer};
+use rand::SeedableRng;
+use rand::seq::index;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How many pairs and rollouts, and how to spread them (paper: 1000 pairs, 10 rollouts each).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BiasConfig {
+    /// State-action pairs sampled from the replay buffer (M).
+    pub pairs: usize,
+    /// Rollouts of the current policy from each pair (R).
+    pub rollouts: usize,
+    /// Env copies per worker stepped in lockstep (the actor's batch size).
+    pub lanes: usize,
+    /// Worker threads (0: rayon's default, one per core).
+    pub threads: usize,
+    /// Stop a rollout after this many steps even without termination (0: only the env's limit).
+    pub max_steps: usize,
+}
+
+impl Default for BiasConfig {
+    fn default() -> Self {
+        Self {
+            pairs: 1000,
+            rollouts: 10,
+            lanes: 256,
+            threads: 0,
+            max_steps: 0,
+        }
+    }
+}
+
+/// A policy that acts on a batch of observations from any thread (a frozen copy of an agent's
+/// actor).
+pub trait BatchPolicy: Send {
+    /// Standard-normal numbers it consumes per row (0 for a deterministic policy).
+    fn noise_dim(&self) -> usize;
+    /// Actions `[n, act_dim]` and their log-probabilities `[n]` (zeros if deterministic) for
+    /// observations `[n, obs_dim]`, given `noise` `[n, noise_dim]`.
+    fn act(&mut self, obs: &[f32], n: usize, noise: &[f32]) -> (Vec<f32>, Vec<f64>);
+    /// An independent copy for another worker.
+    fn boxed_clone(&self) -> Box<dyn BatchPolicy>;
+}
+
+/// One sampled pair's numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairValue {
+    /// Its index in the replay buffer.
+    pub index: usize,
+    /// The critic's aggregated estimate Q(s, a).
+    pub estimate: f64,
+    /// Mean discounted return over the rollouts.
+    pub true_mean: f64,
+    /// Std (ddof 0) of the discounted returns over the rollouts.
+    pub true_std: f64,
+    /// Mean entropy-augmented (soft) return, `r_0 + sum_{t>=1} gamma^t (r_t - alpha log pi(a_t|s_t))`.
+    pub soft_mean: f64,
+}
+
+/// What one measurement found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BiasReport {
+    /// Pairs measured (M).
+    pub pairs: usize,
+    /// Rollouts per pair (R).
+    pub rollouts: usize,
+    /// Mean critic estimate.
+    pub estimate: f64,
+    /// Mean Monte-Carlo true value.
+    pub true_value: f64,
+    /// `estimate - true_value`.
+    pub bias: f64,
+    /// Mean over pairs of REDQ's normalised bias `(Q - G) / max(|G|, 10)`.
+    pub normalized_bias_mean: f64,
+    /// Its std over pairs.
+    pub normalized_bias_std: f64,
+    /// Mean soft true value (equal to `true_value` for a deterministic agent).
+    pub soft_true_value: f64,
+    /// `estimate - soft_true_value`.
+    pub soft_bias: f64,
+    /// Standard error of `true_value` over the M x R returns.
+    pub true_value_sem: f64,
+    /// Env steps simulated.
+    pub env_steps: u64,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Per-pair values.
+    pub per_pair: Vec<PairValue>,
+}
+
+/// Why a measurement could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum BiasError {
+    /// The buffer does not keep simulator states.
+    #[error(
+        "the replay buffer keeps no simulator states, so stored pairs cannot be restored: train with \
+         trainer.bias_every > 0 (or trainer.keep_states = true) to measure bias"
+    )]
+    NoStates,
+    /// Nothing stored yet.
+    #[error("the replay buffer is empty: nothing to measure")]
+    Empty,
+    /// An env copy could not be made.
+    #[error("making an env copy for the bias rollouts failed: {0}")]
+    MakeEnv(String),
+    /// The env refused a restore or a step.
+    #[error("bias rollout failed: {0}")]
+    Env(#[from] EnvError),
+    /// A bad configuration.
+    #[error("invalid bias config: {0}")]
+    Config(String),
+}
+
+/// Makes one env copy for a worker.
+pub type EnvFactory<'a> = dyn Fn() -> Result<Box<dyn Env>, String> + Sync + 'a;
+
+/// One rollout in flight in a lane.
+struct Lane {
+    env: Box<dyn Env>,
+    job: usize,
+    obs: Vec<f32>,
+    discount: f64,
+    ret: f64,
+    soft: f64,
+    steps: usize,
+    rng: ChaCha8Rng,
+}
+
+/// A finished rollout: (job, return, soft return, steps).
+type Done = (usize, f64, f64, usize);
+
+/// What starting a job gave: a running lane, or the env back when the stored step ended it.
+enum Started {
+    Running(Box<Lane>),
+    Ended(Box<dyn Env>, Done),
+}
+
+/// The critic estimate being measured: `(obs [n, obs_dim], actions [n, act_dim], n) -> [n]`.
+pub type Estimator<'a> = dyn Fn(&[f32], &[f32], usize) -> Vec<f64> + 'a;
+
+/// Restores pair `i`'s state in `env` and applies its stored action: the lane of job `job`, or
+/// the env back with the finished rollout when that first step ended the episode.
+#[allow(clippy::too_many_arguments)] // internal helper of `worker`
+fn start_lane(
+    mut env: Box<dyn Env>,
+    buffer: &ReplayBuffer,
+    i: usize,
+    job: usize,
+    gamma: f64,
+    max_steps: usize,
+    seed: u64,
+) -> Result<Started, BiasError> {
+    let state = buffer.state(i).ok_or(BiasError::NoStates)?;
+    env.restore(state)?;
+    let s = env.step(buffer.action(i))?;
+    if s.done() || max_steps <= 1 {
+        return Ok(Started::Ended(env, (job, s.reward, s.reward, 1)));
+    }
+    Ok(Started::Running(Box::new(Lane {
+        env,
+        job,
+        obs: s.obs.iter().map(|v| *v as f32).collect(),
+        discount: gamma,
+        ret: s.reward,
+        soft: s.reward,
+        steps: 1,
+        // Each rollout has its own noise stream: results do not depend on lanes or threads.
+        rng: ChaCha8Rng::seed_from_u64(seed ^ (job as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+    })))
+}
+
+/// Runs jobs from the shared counter until none are left; job `j` is rollout `j % R` of pair
+/// `j / R`.
+#[allow(clippy::too_many_arguments)] // internal; `measure_bias` names them
+fn worker(
+    buffer: &ReplayBuffer,
+    pairs: &[usize],
+    config: &BiasConfig,
+    make_env: &EnvFactory<'_>,
+    mut policy: Box<dyn BatchPolicy>,
+    gamma: f64,
+    alpha: f64,
+    next_job: &AtomicUsize,
+    seed: u64,
+) -> Result<Vec<Done>, BiasError> {
+    let jobs = pairs.len() * config.rollouts;
+    let obs_dim = buffer.obs_dim();
+    let noise_dim = policy.noise_dim();
+    let max_steps = if config.max_steps == 0 {
+        usize::MAX
+    } else {
+        config.max_steps
+    };
+    let mut done = Vec::new();
+    let mut lanes: Vec<Lane> = Vec::with_capacity(config.lanes);
+    let mut spare: Vec<Box<dyn Env>> = Vec::new();
+    let mut obs_batch: Vec<f32> = Vec::with_capacity(config.lanes * obs_dim);
+    let mut noise: Vec<f32> = Vec::with_capacity(config.lanes * noise_dim);
+    let mut finished: Vec<usize> = Vec::new();
+    loop {
+        // Fill free lanes from the shared job counter.
+        while lanes.len() < config.lanes {
+            let job = next_job.fetch_add(1, Ordering::Relaxed);
+            if job >= jobs {
+                break;
+            }
+            let env = match spare.pop() {
+                Some(env) => env,
+                None => make_env().map_err(BiasError::MakeEnv)?,
+            };
+            let i = pairs[job / config.rollouts];
+            match start_lane(env, buffer, i, job, gamma, max_steps, seed)? {
+                Started::Running(lane) => lanes.push(*lane),
+                Started::Ended(env, result) => {
+                    done.push(result);
+                    spare.push(env);
+                }
+            }
+        }
+        if lanes.is_empty() {
+            break;
+        }
+        // One batched actor forward for every lane, then one env step each.
+        obs_batch.clear();
+        noise.clear();
+        for lane in &mut lanes {
+            obs_batch.extend_from_slice(&lane.obs);
+            noise.extend(
+                (0..noise_dim)
+                    .map(|_| <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut lane.rng) as f32),
+            );
+        }
+        let n = lanes.len();
+        let (actions, log_probs) = policy.act(&obs_batch, n, &noise);
+        let act_dim = actions.len() / n;
+        finished.clear();
+        for (row, lane) in lanes.iter_mut().enumerate() {
+            let s = lane.env.step(&actions[row * act_dim..(row + 1) * act_dim])?;
+            lane.ret += lane.discount * s.reward;
+            lane.soft += lane.discount * (s.reward - alpha * log_probs[row]);
+            lane.discount *= gamma;
+            lane.steps += 1;
+            if s.done() || lane.steps >= max_steps {
+                finished.push(row);
+            } else {
+                lane.obs.clear();
+                lane.obs.extend(s.obs.iter().map(|v| *v as f32));
+            }
+        }
+        // Highest row first, so that swap_remove only moves lanes that are still running.
+        for &row in finished.iter().rev() {
+            let lane = lanes.swap_remove(row);
+            done.push((lane.job, lane.ret, lane.soft, lane.steps));
+            spare.push(lane.env);
+        }
+    }
+    Ok(done)
+}
+
+/// Measures the bias of `estimate` (the agent's aggregated critic, `(obs [n, obs_dim], actions
+/// [n, act_dim], n) -> [n]`) against rollouts of `policy` in envs made by `make_env`.
+#[allow(clippy::too_many_arguments)] // every argument is a separate, named ingredient
+pub fn measure_bias(
+    buffer: &ReplayBuffer,
+    estimate: &Estimator<'_>,
+    policy: &dyn BatchPolicy,
+    make_env: &EnvFactory<'_>,
+    gamma: f64,
+    alpha: f64,
+    config: &BiasConfig,
+    seed: u64,
+) -> Result<BiasReport, BiasError> {
+    if config.pairs == 0 || config.rollouts == 0 || config.lanes == 0 {
+        return Err(BiasError::Config(format!(
+            "pairs ({}), rollouts ({}) and lanes ({}) must be positive",
+            config.pairs, config.rollouts, config.lanes
+        )));
+    }
+    if buffer.is_empty() {
+        return Err(BiasError::Empty);
+    }
+    if buffer.state(0).is_none() {
+        return Err(BiasError::NoStates);
+    }
+    let started = Instant::now();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb1a5);
+    let pairs: Vec<usize> = if buffer.len() >= config.pairs {
+        index::sample(&mut rng, buffer.len(), config.pairs).into_vec()
+    } else {
+        (0..config.pairs)
+            .map(|_| rand::Rng::random_range(&mut rng, 0..buffer.len()))
+            .collect()
+    };
+    // The critic's estimate at the stored (s, a).
+    let (o, a) = (buffer.obs_dim(), buffer.act_dim());
+    let mut obs = Vec::with_capacity(pairs.len() * o);
+    let mut act = Vec::with_capacity(pairs.len() * a);
+    for &i in &pairs {
+        obs.extend_from_slice(buffer.obs(i));
+        act.extend_from_slice(buffer.action(i));
+    }
+    let estimates = estimate(&obs, &act, pairs.len());
+
+    let threads = if config.threads == 0 {
+        rayon::current_num_threads()
+    } else {
+        config.threads
+    };
+    let jobs = pairs.len() * config.rollouts;
+    let workers = threads.min(jobs.div_ceil(config.lanes)).max(1);
+    let next_job = AtomicUsize::new(0);
+    let policies: Vec<Box<dyn BatchPolicy>> = (0..workers).map(|_| policy.boxed_clone()).collect();
+    let run = || -> Result<Vec<Vec<Done>>, BiasError> {
+        policies
+            .into_par_iter()
+            .map(|p| worker(buffer, &pairs, config, make_env, p, gamma, alpha, &next_job, seed))
+            .collect()
+    };
+    let results = if config.threads == 0 {
+        run()?
+    } else {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| BiasError::Config(e.to_string()))?
+            .install(run)?
+    };
+    let mut ret = vec![0.0; jobs];
+    let mut soft = vec![0.0; jobs];
+    let mut env_steps = 0u64;
+    for (job, g, s, steps) in results.into_iter().flatten() {
+        ret[job] = g;
+        soft[job] = s;
+        env_steps += steps as u64;
+    }
+    Ok(report(
+        &pairs,
+        &estimates,
+        &ret,
+        &soft,
+        config.rollouts,
+        env_steps,
+        started,
+    ))
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn std(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+fn report(
+    pairs: &[usize],
+    estimates: &[f64],
+    ret: &[f64],
+    soft: &[f64],
+    r: usize,
+    env_steps: u64,
+    started: Instant,
+) -> BiasReport {
+    let per_pair: Vec<PairValue> = pairs
+        .iter()
+        .enumerate()
+        .map(|(p, &index)| {
+            let g = &ret[p * r..(p + 1) * r];
+            PairValue {
+                index,
+                estimate: estimates[p],
+                true_mean: mean(g),
+                true_std: std(g),
+                soft_mean: mean(&soft[p * r..(p + 1) * r]),
+            }
+        })
+        .collect();
+    let normalized: Vec<f64> = per_pair
+        .iter()
+        .map(|p| (p.estimate - p.true_mean) / p.true_mean.abs().max(10.0))
+        .collect();
+    let estimate = mean(estimates);
+    let true_value = mean(ret);
+    let soft_true_value = mean(soft);
+    BiasReport {
+        pairs: pairs.len(),
+        rollouts: r,
+        estimate,
+        true_value,
+        bias: estimate - true_value,
+        normalized_bias_mean: mean(&normalized),
+        normalized_bias_std: std(&normalized),
+        soft_true_value,
+        soft_bias: estimate - soft_true_value,
+        true_value_sem: std(ret) / (ret.len().max(1) as f64).sqrt(),
+        env_steps,
+        seconds: started.elapsed().as_secs_f64(),
+        per_pair,
+    }
+}
+
+/// [`measure_bias`] for an agent: its target-rule estimate, its rollout policy, its gamma and
+/// temperature.
+pub fn measure_agent_bias(
+    agent: &dyn crate::Agent,
+    buffer: &ReplayBuffer,
+    make_env: &EnvFactory<'_>,
+    config: &BiasConfig,
+    seed: u64,
+) -> Result<BiasReport, BiasError> {
+    let policy = agent.rollout_policy();
+    measure_bias(
+        buffer,
+        &|o, a, n| agent.estimate_values(o, a, n),
+        policy.as_ref(),
+        make_env,
+        agent.gamma(),
+        agent.entropy_coef(),
+        config,
+        seed,
+    )
+}

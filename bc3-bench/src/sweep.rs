@@ -1,0 +1,331 @@
+//! `sweep SWEEP_CONFIG`: a grid of runs (configs x seeds) run locally as parallel processes, or
+//! written as a SLURM array script whose `SLURM_ARRAY_TASK_ID` picks the cell.
+//!
+//! A sweep file (TOML, unknown keys rejected):
+//! ```toml
+//! name = "fig3-low-dim"                 # runs go to <out>/<name>/<algo>-<env>-s<seed>/
+//! configs = ["../paper/bc3-hopper.toml", "../paper/sac-hopper.toml"]  # relative to this file
+//! seeds = [0, 1, 2, 3, 4]
+//! set = ["trainer.eval_every=5000"]     # optional overrides for every cell
+//! steps = 300000                        # optional: overrides trainer.total_steps
+//! ```
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Deserialize;
+
+use crate::replay::write_atomic;
+use crate::train::load_config;
+
+/// Arguments of `sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Sweep TOML (e.g. configs/sweeps/fig3-low-dim.toml).
+    sweep: PathBuf,
+    /// Runs this many cells at once (each is one single-threaded process).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// Writes a SLURM array script to FILE instead of running anything.
+    #[arg(long, value_name = "FILE")]
+    slurm: Option<PathBuf>,
+    /// Runs only grid cell I (what the SLURM script calls; 0-based, see --list).
+    #[arg(long, value_name = "I")]
+    cell: Option<usize>,
+    /// Prints the grid (index, config, seed, run directory, state) and exits.
+    #[arg(long)]
+    list: bool,
+    /// Parent directory of run directories.
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+    /// Backend of every cell: flex or ndarray.
+    #[arg(long, default_value = "flex")]
+    device: String,
+}
+
+/// A sweep file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepConfig {
+    /// Name of the sweep: the run directories' parent.
+    pub name: String,
+    /// Run configs, relative to the sweep file.
+    pub configs: Vec<PathBuf>,
+    /// Seeds of every config.
+    pub seeds: Vec<u64>,
+    /// `KEY=VALUE` overrides applied to every cell.
+    #[serde(default)]
+    pub set: Vec<String>,
+    /// Overrides every config's `trainer.total_steps`.
+    #[serde(default)]
+    pub steps: Option<u64>,
+}
+
+/// One grid cell: a config at a seed, and where its run lives.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    /// Path of the run config.
+    pub config: PathBuf,
+    /// Seed.
+    pub seed: u64,
+    /// Its run directory.
+    pub run_dir: PathBuf,
+}
+
+/// Where a cell stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellState {
+    /// `summary.json` exists.
+    Finished,
+    /// Started, with a checkpoint to resume from.
+    Resumable,
+    /// Nothing usable yet.
+    Todo,
+}
+
+impl Cell {
+    /// Finished, resumable or to do, from what is in its run directory.
+    pub fn state(&self) -> CellState {
+        if self.run_dir.join("summary.json").is_file() {
+            CellState::Finished
+        } else if self.run_dir.join("checkpoints").join("last.bc3").is_file() {
+            CellState::Resumable
+        } else {
+            CellState::Todo
+        }
+    }
+}
+
+/// Reads a sweep file and expands its grid (configs outer, seeds inner), checking every config
+/// (with the sweep's overrides) so that a typo fails before anything runs.
+pub fn load_sweep(path: &Path, out: &Path) -> Result<(SweepConfig, Vec<Cell>)> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading sweep {}", path.display()))?;
+    let sweep: SweepConfig = toml::from_str(&text).with_context(|| format!("invalid sweep {}", path.display()))?;
+    if sweep.name.is_empty() || sweep.name.contains(['/', '\\']) || sweep.name.starts_with('.') {
+        bail!(
+            "invalid sweep {}: name '{}' must be a plain directory name",
+            path.display(),
+            sweep.name
+        );
+    }
+    if sweep.configs.is_empty() || sweep.seeds.is_empty() {
+        bail!(
+            "invalid sweep {}: 'configs' and 'seeds' must not be empty",
+            path.display()
+        );
+    }
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut cells = Vec::new();
+    for config in &sweep.configs {
+        let config = base.join(config);
+        let run = load_config(&config, &sweep.set).with_context(|| format!("in sweep {}", path.display()))?;
+        for &seed in &sweep.seeds {
+            cells.push(Cell {
+                config: config.clone(),
+                seed,
+                run_dir: out
+                    .join(&sweep.name)
+                    .join(format!("{}-{}-s{seed}", run.agent.name, run.env)),
+            });
+        }
+    }
+    let mut dirs: Vec<&PathBuf> = cells.iter().map(|c| &c.run_dir).collect();
+    dirs.sort();
+    if let Some(w) = dirs.windows(2).find(|w| w[0] == w[1]) {
+        bail!(
+            "invalid sweep {}: two cells share the run directory {} (give the configs different agent names)",
+            path.display(),
+            w[0].display()
+        );
+    }
+    Ok((sweep, cells))
+}
+
+/// The `train` command line of one cell (resuming it when it has a checkpoint).
+fn train_args(sweep: &SweepConfig, cell: &Cell, out: &Path, device: &str) -> Vec<String> {
+    let mut args: Vec<String> = vec!["train".into()];
+    match cell.state() {
+        CellState::Resumable => {
+            args.extend(["--resume".into(), cell.run_dir.display().to_string()]);
+            if let Some(steps) = sweep.steps {
+                args.extend(["--steps".into(), steps.to_string()]);
+            }
+        }
+        _ => {
+            args.push(cell.config.display().to_string());
+            args.extend(["--seed".into(), cell.seed.to_string()]);
+            args.extend(["--name".into(), sweep.name.clone()]);
+            args.extend(["--out".into(), out.display().to_string()]);
+            // A directory without a checkpoint holds nothing worth keeping.
+            args.push("--force".into());
+            if let Some(steps) = sweep.steps {
+                args.extend(["--steps".into(), steps.to_string()]);
+            }
+            for item in &sweep.set {
+                args.extend(["--set".into(), item.clone()]);
+            }
+        }
+    }
+    args.extend(["--device".into(), device.to_owned(), "--quiet".into()]);
+    args
+}
+
+fn spawn(exe: &Path, args: &[String], log: &Path) -> Result<Child> {
+    if let Some(dir) = log.parent() {
+        fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let file = fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let err = file.try_clone()?;
+    Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(file)
+        .stderr(err)
+        .spawn()
+        .with_context(|| format!("starting {}", exe.display()))
+}
+
+fn log_path(out: &Path, sweep: &SweepConfig, cell: &Cell) -> PathBuf {
+    let stem = cell.run_dir.file_name().map_or_else(|| "cell".into(), |s| s.to_owned());
+    out.join(&sweep.name).join("logs").join(stem).with_extension("log")
+}
+
+/// The SLURM array script: task `i` runs `bc3-bench sweep FILE --cell i` from this directory.
+fn slurm_script(
+    exe: &Path,
+    sweep_path: &Path,
+    sweep: &SweepConfig,
+    n: usize,
+    out: &Path,
+    device: &str,
+) -> Result<String> {
+    let cwd = std::env::current_dir()?;
+    let abs = |p: &Path| if p.is_absolute() { p.to_owned() } else { cwd.join(p) };
+    let logs = abs(&out.join(&sweep.name).join("logs"));
+    let quote = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', r"'\''"));
+    Ok(format!(
+        "#!/bin/bash\n\
+         # {name}: {n} runs, one per array task (bc3-bench sweep --slurm). Submit: sbatch THIS_FILE\n\
+         #SBATCH --job-name={name}\n\
+         #SBATCH --array=0-{last}\n\
+         #SBATCH --cpus-per-task=1\n\
+         #SBATCH --mem=8G\n\
+         #SBATCH --time=48:00:00\n\
+         #SBATCH --output={logs}/slurm-%A_%a.out\n\
+         set -euo pipefail\n\
+         mkdir -p {logs_q}\n\
+         cd {cwd}\n\
+         exec {exe} sweep {sweep_file} --cell \"$SLURM_ARRAY_TASK_ID\" --out {out_q} --device {device}\n",
+        name = sweep.name,
+        last = n.saturating_sub(1),
+        logs = logs.display(),
+        logs_q = quote(&logs),
+        cwd = quote(&cwd),
+        exe = quote(exe),
+        sweep_file = quote(&abs(sweep_path)),
+        out_q = quote(&abs(out)),
+    ))
+}
+
+/// Runs the command.
+pub fn run(args: &SweepArgs) -> Result<()> {
+    let (sweep, cells) = load_sweep(&args.sweep, &args.out)?;
+    let exe = std::env::current_exe().context("locating the bc3-bench binary")?;
+    if args.list {
+        for (i, c) in cells.iter().enumerate() {
+            println!(
+                "{i}\t{}\tseed {}\t{}\t{:?}",
+                c.config.display(),
+                c.seed,
+                c.run_dir.display(),
+                c.state()
+            );
+        }
+        return Ok(());
+    }
+    if let Some(path) = &args.slurm {
+        let script = slurm_script(&exe, &args.sweep, &sweep, cells.len(), &args.out, &args.device)?;
+        write_atomic(path, script.as_bytes())?;
+        println!(
+            "wrote {} ({} array tasks); submit with: sbatch {}",
+            path.display(),
+            cells.len(),
+            path.display()
+        );
+        return Ok(());
+    }
+    if let Some(i) = args.cell {
+        let cell = cells
+            .get(i)
+            .with_context(|| format!("--cell {i}: the sweep has {} cells (0..{})", cells.len(), cells.len()))?;
+        if cell.state() == CellState::Finished {
+            println!("cell {i} ({}) is finished", cell.run_dir.display());
+            return Ok(());
+        }
+        let status = Command::new(&exe)
+            .args(train_args(&sweep, cell, &args.out, &args.device))
+            .status()
+            .with_context(|| format!("starting {}", exe.display()))?;
+        if !status.success() {
+            bail!("cell {i} ({}) failed: {status}", cell.run_dir.display());
+        }
+        return Ok(());
+    }
+
+    let todo: Vec<&Cell> = cells.iter().filter(|c| c.state() != CellState::Finished).collect();
+    println!(
+        "sweep {}: {} cells, {} finished, {} to run with {} jobs (logs in {})",
+        sweep.name,
+        cells.len(),
+        cells.len() - todo.len(),
+        todo.len(),
+        args.jobs.max(1),
+        args.out.join(&sweep.name).join("logs").display()
+    );
+    let mut queue = todo.into_iter();
+    let mut running: Vec<(&Cell, Child)> = Vec::new();
+    let mut failed: Vec<String> = Vec::new();
+    loop {
+        while running.len() < args.jobs.max(1) {
+            let Some(cell) = queue.next() else { break };
+            let child = spawn(
+                &exe,
+                &train_args(&sweep, cell, &args.out, &args.device),
+                &log_path(&args.out, &sweep, cell),
+            )?;
+            println!("started {}", cell.run_dir.display());
+            running.push((cell, child));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let mut i = 0;
+        while i < running.len() {
+            if let Some(status) = running[i].1.try_wait()? {
+                let (cell, _) = running.swap_remove(i);
+                if status.success() {
+                    println!("finished {}", cell.run_dir.display());
+                } else {
+                    let log = log_path(&args.out, &sweep, cell);
+                    eprintln!("failed {} ({status}); see {}", cell.run_dir.display(), log.display());
+                    failed.push(cell.run_dir.display().to_string());
+                }
+            } else {
+                i += 1;
+            }
+        }
+    }
+    if !failed.is_empty() {
+        bail!(
+            "{} of the sweep's cells failed: {}; run the sweep again to retry them (finished cells are skipped)",
+            failed.len(),
+            failed.join(", ")
+        );
+    }
+    Ok(())
+}

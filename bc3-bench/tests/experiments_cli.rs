@@ -1,0 +1,377 @@
+//! `sweep`, `plot`, `bias` and the Rerun recording, end to end through the binary: a small grid
+//! run with two jobs (finished cells skipped on the second call), the SLURM script running a
+//! cell, every shipped sweep expanding, the plots and table, and a `.rrd` that the rerun CLI of
+//! the same version verifies and whose scalars read back equal to the CSV files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bc3_bench() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_bc3-bench"));
+    c.env("RUST_BACKTRACE", "0");
+    c
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bc3-exp-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn ok(out: &Output) -> String {
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "failed: {text}");
+    text
+}
+
+fn failed(out: &Output) -> String {
+    assert!(!out.status.success(), "should have failed");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A two-config, two-seed sweep of the quick presets, cut to a few hundred updates.
+fn tiny_sweep(dir: &Path) -> PathBuf {
+    let quick = root().join("configs/quick");
+    let text = format!(
+        "name = \"tiny\"\nseeds = [1, 2]\nconfigs = [\"{}\", \"{}\"]\nsteps = 900\n\
+         set = [\"trainer.learning_starts=500\", \"trainer.eval_every=300\", \"trainer.eval_episodes=2\", \
+         \"agent.hidden=[16, 16]\", \"agent.batch_size=32\"]\n",
+        quick.join("sac-pendulum.toml").display(),
+        quick.join("td3-pendulum.toml").display()
+    );
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_sweep_runs_in_parallel_skips_finished_cells_and_writes_a_slurm_script() {
+    let dir = scratch("sweep");
+    let sweep = tiny_sweep(&dir);
+    let out = dir.join("runs");
+    let first = ok(&bc3_bench()
+        .arg("sweep")
+        .arg(&sweep)
+        .args(["--jobs", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap());
+    assert!(first.contains("4 cells, 0 finished, 4 to run with 2 jobs"), "{first}");
+    for cell in [
+        "sac-Pendulum-v1-s1",
+        "sac-Pendulum-v1-s2",
+        "td3-Pendulum-v1-s1",
+        "td3-Pendulum-v1-s2",
+    ] {
+        let run = out.join("tiny").join(cell);
+        assert!(run.join("summary.json").is_file(), "{cell} has no summary");
+        let eval = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+        assert_eq!(eval.lines().count(), 1 + 3, "{cell}: {eval}");
+        assert!(run.join("run.rrd").is_file());
+    }
+    let second = ok(&bc3_bench()
+        .arg("sweep")
+        .arg(&sweep)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap());
+    assert!(second.contains("4 cells, 4 finished, 0 to run"), "{second}");
+
+    // The SLURM script runs the same binary on the cell its array index names.
+    let script = dir.join("tiny.sbatch");
+    ok(&bc3_bench()
+        .arg("sweep")
+        .arg(&sweep)
+        .arg("--out")
+        .arg(&out)
+        .arg("--slurm")
+        .arg(&script)
+        .output()
+        .unwrap());
+    let text = std::fs::read_to_string(&script).unwrap();
+    assert!(text.starts_with("#!/bin/bash\n"), "{text}");
+    assert!(text.contains("#SBATCH --array=0-3\n"), "{text}");
+    assert!(text.contains("--cell \"$SLURM_ARRAY_TASK_ID\""), "{text}");
+    let victim = out.join("tiny").join("td3-Pendulum-v1-s1");
+    std::fs::remove_dir_all(&victim).unwrap();
+    let listed = ok(&bc3_bench()
+        .arg("sweep")
+        .arg(&sweep)
+        .arg("--out")
+        .arg(&out)
+        .arg("--list")
+        .output()
+        .unwrap());
+    let index = listed
+        .lines()
+        .find(|l| l.contains("td3-Pendulum-v1-s1"))
+        .and_then(|l| l.split('\t').next())
+        .unwrap()
+        .to_owned();
+    assert!(
+        listed.lines().filter(|l| l.ends_with("Finished")).count() == 3,
+        "{listed}"
+    );
+    let status = Command::new("bash")
+        .arg(&script)
+        .env("SLURM_ARRAY_TASK_ID", &index)
+        .output()
+        .unwrap();
+    ok(&status);
+    assert!(
+        victim.join("summary.json").is_file(),
+        "the SLURM task did not rerun its cell"
+    );
+
+    // Plot the sweep: both formats and the table.
+    let fig = dir.join("fig");
+    let plotted = ok(&bc3_bench()
+        .arg("plot")
+        .arg(out.join("tiny"))
+        .arg("--out")
+        .arg(&fig)
+        .output()
+        .unwrap());
+    let png = std::fs::read(fig.with_extension("png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{plotted}");
+    let svg = std::fs::read_to_string(fig.with_extension("svg")).unwrap();
+    assert!(
+        svg.contains("<svg") && svg.contains("Pendulum-v1"),
+        "svg without its panel title"
+    );
+    assert!(
+        svg.contains("sac (n=2)") && svg.contains("td3 (n=2)"),
+        "svg without its legend"
+    );
+    let md = std::fs::read_to_string(fig.with_extension("md")).unwrap();
+    assert!(md.contains("| algorithm | Pendulum-v1 |"), "{md}");
+    let sac_row = md.lines().find(|l| l.starts_with("| sac |")).unwrap();
+    assert!(sac_row.contains("n = 2"), "{md}");
+    // Its numbers: the final evaluations of the two seeds.
+    let finals: Vec<f64> = ["sac-Pendulum-v1-s1", "sac-Pendulum-v1-s2"]
+        .iter()
+        .map(|c| {
+            let eval = std::fs::read_to_string(out.join("tiny").join(c).join("eval.csv")).unwrap();
+            eval.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap()
+        })
+        .collect();
+    let mean = (finals[0] + finals[1]) / 2.0;
+    assert!(sac_row.contains(&format!("{mean:.1} ±")), "{sac_row} vs mean {mean:.1}");
+}
+
+#[test]
+fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
+    let sweeps = root().join("configs/sweeps");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&sweeps).unwrap() {
+        let path = entry.unwrap().path();
+        let listed = ok(&bc3_bench()
+            .arg("sweep")
+            .arg(&path)
+            .arg("--list")
+            .arg("--out")
+            .arg(scratch("list"))
+            .output()
+            .unwrap());
+        assert!(listed.lines().count() >= 8, "{}: {listed}", path.display());
+        n += 1;
+    }
+    assert!(n >= 6, "only {n} sweeps");
+    let fig2 = ok(&bc3_bench()
+        .arg("sweep")
+        .arg(sweeps.join("fig2-high-dim.toml"))
+        .arg("--list")
+        .output()
+        .unwrap());
+    assert_eq!(
+        fig2.lines().count(),
+        3 * 4 * 5,
+        "fig 2: 3 tasks x 4 algorithms x 5 seeds"
+    );
+
+    let dir = scratch("badsweep");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "name = \"x\"\nseeds = [0]\nconfigs = []\nseed = 3\n").unwrap();
+    let err = failed(&bc3_bench().arg("sweep").arg(&bad).arg("--list").output().unwrap());
+    assert!(err.contains("seed") && err.contains("bad.toml"), "{err}");
+    std::fs::write(&bad, "name = \"x\"\nseeds = [0]\nconfigs = [\"nope.toml\"]\n").unwrap();
+    let err = failed(&bc3_bench().arg("sweep").arg(&bad).arg("--list").output().unwrap());
+    assert!(err.contains("nope.toml"), "{err}");
+    let cfg = root().join("configs/quick/sac-pendulum.toml");
+    std::fs::write(
+        &bad,
+        format!(
+            "name = \"x\"\nseeds = [0]\nconfigs = [\"{}\"]\nset = [\"agent.membrs=3\"]\n",
+            cfg.display()
+        ),
+    )
+    .unwrap();
+    let err = failed(&bc3_bench().arg("sweep").arg(&bad).arg("--list").output().unwrap());
+    assert!(err.contains("membrs"), "{err}");
+    let err = failed(
+        &bc3_bench()
+            .arg("plot")
+            .arg(&dir)
+            .arg("--out")
+            .arg(dir.join("f"))
+            .output()
+            .unwrap(),
+    );
+    assert!(err.contains("no run directories"), "{err}");
+}
+
+fn rerun_venv() -> Option<PathBuf> {
+    let venv = root().join(".deps/rerun-venv/bin");
+    venv.join("rerun").is_file().then_some(venv)
+}
+
+#[test]
+fn the_rrd_verifies_and_reads_back_equal_to_the_csv_files() {
+    let Some(venv) = rerun_venv() else {
+        // scripts/test.sh always bootstraps it; a bare `cargo test` may not have.
+        assert!(
+            std::env::var_os("BC3_REQUIRE_RERUN").is_none(),
+            ".deps/rerun-venv missing: run scripts/bootstrap.sh --rerun"
+        );
+        eprintln!("skipping: .deps/rerun-venv missing (scripts/bootstrap.sh --rerun)");
+        return;
+    };
+    let dir = scratch("rrd");
+    let out = ok(&bc3_bench()
+        .arg("train")
+        .arg(root().join("configs/paper/sac-hopper.toml"))
+        .args([
+            "--steps",
+            "700",
+            "--set",
+            "trainer.learning_starts=400",
+            "--set",
+            "trainer.eval_every=350",
+            "--set",
+            "trainer.eval_episodes=2",
+            "--set",
+            "trainer.video_every=700",
+            "--set",
+            "trainer.bias_every=700",
+            "--set",
+            "trainer.bias.pairs=20",
+            "--set",
+            "trainer.bias.rollouts=2",
+            "--set",
+            "agent.hidden=[16, 16]",
+            "--set",
+            "agent.batch_size=32",
+            "--set",
+            "trainer.buffer_capacity=5000",
+            "--rerun",
+            "connect=127.0.0.1:1",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap());
+    assert!(out.contains("no viewer reachable"), "{out}");
+    let run = dir.join("sac-hopper").join("sac-Hopper-v5-s0");
+    let rrd = run.join("run.rrd");
+    let verify = Command::new(venv.join("rerun"))
+        .args(["rrd", "verify"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    ok(&verify);
+    let check = Command::new(venv.join("python"))
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/rerun/check_rrd.py"))
+        .arg(&run)
+        .output()
+        .unwrap();
+    let report = ok(&check);
+    let line = report.lines().find(|l| l.starts_with('{')).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line).unwrap();
+    assert_eq!(v["eval_points"], 2, "{report}");
+    // Hopper has 5 bodies (world, torso, thigh, leg, foot); one frame per step plus the reset.
+    assert_eq!(v["rollout_bodies"], 5, "{report}");
+    assert!(v["rollout_frames"].as_u64().unwrap() >= 2, "{report}");
+    // The bias measurement landed in bias.csv too.
+    let bias = std::fs::read_to_string(run.join("bias.csv")).unwrap();
+    assert_eq!(bias.lines().count(), 2, "{bias}");
+    assert!(bias.lines().nth(1).unwrap().starts_with("700,20,2,"), "{bias}");
+}
+
+#[test]
+fn bias_on_a_checkpoint_appends_to_bias_csv_and_refuses_runs_without_states() {
+    let dir = scratch("biascmd");
+    let cfg = root().join("configs/quick/ddpg-pendulum.toml");
+    let base = [
+        "--steps",
+        "600",
+        "--set",
+        "trainer.learning_starts=300",
+        "--set",
+        "trainer.eval_every=300",
+        "--set",
+        "trainer.eval_episodes=1",
+        "--set",
+        "agent.hidden=[16, 16]",
+        "--rerun",
+        "off",
+        "--quiet",
+    ];
+    ok(&bc3_bench()
+        .arg("train")
+        .arg(&cfg)
+        .args(base)
+        .args(["--set", "trainer.keep_states=true", "--name", "with", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap());
+    let run = dir.join("with").join("ddpg-Pendulum-v1-s1");
+    assert!(!run.join("run.rrd").exists(), "--rerun off must not record");
+    let printed = ok(&bc3_bench()
+        .arg("bias")
+        .arg(&run)
+        .args(["--pairs", "30", "--rollouts", "2"])
+        .output()
+        .unwrap());
+    assert!(printed.contains("30 pairs x 2 rollouts"), "{printed}");
+    let csv = std::fs::read_to_string(run.join("bias.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with("600,30,2,"), "{csv}");
+    let pairs = std::fs::read_to_string(run.join("bias-pairs.csv")).unwrap();
+    assert_eq!(pairs.lines().count(), 1 + 30);
+    // The plot gains the bias figure.
+    ok(&bc3_bench()
+        .arg("plot")
+        .arg(&run)
+        .arg("--out")
+        .arg(dir.join("fig"))
+        .output()
+        .unwrap());
+    assert!(dir.join("fig-bias.png").is_file() && dir.join("fig-bias.svg").is_file());
+
+    ok(&bc3_bench()
+        .arg("train")
+        .arg(&cfg)
+        .args(base)
+        .args(["--name", "without", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap());
+    let err = failed(
+        &bc3_bench()
+            .arg("bias")
+            .arg(dir.join("without").join("ddpg-Pendulum-v1-s1"))
+            .output()
+            .unwrap(),
+    );
+    assert!(err.contains("keep_states=true"), "{err}");
+}
