@@ -28,7 +28,7 @@ chrome = subprocess.Popen(
     [
         "chromium", "--headless=new", "--no-sandbox", "--disable-gpu-sandbox", "--use-angle=swiftshader",
         "--enable-unsafe-swiftshader", "--remote-debugging-port=9222", "--remote-debugging-address=127.0.0.1",
-        "--window-size=1600,900", "about:blank",
+        "--window-size=1600,900", "--remote-allow-origins=http://127.0.0.1:9222", "about:blank",
     ],
     stdout=subprocess.DEVNULL,
     stderr=subprocess.DEVNULL,
@@ -41,7 +41,7 @@ try:
             break
         except Exception:
             time.sleep(0.5)
-    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120)
+    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
     ids = iter(range(1, 10**6))
 
     def call(method, **params):

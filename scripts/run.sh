@@ -15,7 +15,8 @@ steps="${BC3_README_STEPS:-15000}"
 if [ -f "$run_dir/checkpoints/last.bc3" ]; then
   "$bin" train --resume "$run_dir" --steps "$steps"   # finishes a killed run; no-op when done
 else
-  "$bin" train configs/paper/bc3-hopper.toml --steps "$steps" --name readme --force
+  # One recorded rollout every 5000 steps, so that the .rrd shows the hopper moving.
+  "$bin" train configs/paper/bc3-hopper.toml --steps "$steps" --name readme --force --set trainer.video_every=5000
 fi
 "$bin" plot runs/readme --out runs/readme/figure --title "BC3 on Hopper-v5 (paper preset, ${steps} steps)"
 echo "results: $run_dir/ (config.toml, eval.csv, metrics.csv, run.rrd, ...), runs/readme/figure.{png,svg,md}"

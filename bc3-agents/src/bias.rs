@@ -29,7 +29,8 @@ pub struct BiasConfig {
     pub pairs: usize,
     /// Rollouts of the current policy from each pair (R).
     pub rollouts: usize,
-    /// Env copies per worker stepped in lockstep (the actor's batch size).
+    /// Env copies per worker stepped in lockstep (the actor's batch size). 32 measured fastest
+    /// on Hopper: more lanes evict each other's MuJoCo data from the cache (256: 1.2x slower).
     pub lanes: usize,
     /// Worker threads (0: rayon's default, one per core).
     pub threads: usize,
@@ -42,7 +43,7 @@ impl Default for BiasConfig {
         Self {
             pairs: 1000,
             rollouts: 10,
-            lanes: 256,
+            lanes: 32,
             threads: 0,
             max_steps: 0,
         }

@@ -25,8 +25,8 @@ pub struct BiasArgs {
     /// Rollouts per pair (R).
     #[arg(long, default_value_t = 10)]
     rollouts: usize,
-    /// Env copies per worker stepped in lockstep.
-    #[arg(long, default_value_t = 256)]
+    /// Env copies per worker stepped in lockstep (32: their MuJoCo data stays in cache).
+    #[arg(long, default_value_t = 32)]
     lanes: usize,
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]

@@ -81,20 +81,31 @@ fn reachable(addr: SocketAddr) -> bool {
     TcpStream::connect_timeout(&addr, Duration::from_millis(800)).is_ok()
 }
 
-/// Starts the `rerun` viewer on 127.0.0.1 if it is on PATH; its URL, or why not.
+/// The `rerun` viewer binary: on PATH, else the one `scripts/bootstrap.sh --rerun` installs.
+fn viewer_binary() -> Option<PathBuf> {
+    let on_path = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("rerun"))
+            .find(|f| f.is_file())
+    });
+    on_path.or_else(|| {
+        let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/rerun-venv/bin/rerun");
+        venv.is_file().then_some(venv)
+    })
+}
+
+/// Starts the `rerun` viewer on 127.0.0.1; its URL, or why not.
 fn spawn_viewer() -> Result<String, String> {
     let url = default_url();
     if socket_of(&url).is_some_and(reachable) {
         return Ok(url); // one is already running: use it
     }
-    let found = std::env::var_os("PATH")
-        .map(|p| std::env::split_paths(&p).any(|d| d.join("rerun").is_file()))
-        .unwrap_or(false);
-    if !found {
-        return Err("no `rerun` binary on PATH (pip install rerun-sdk==0.36.3)".into());
-    }
+    let exe = viewer_binary().ok_or_else(|| {
+        "no `rerun` binary on PATH (scripts/bootstrap.sh --rerun, or pip install rerun-sdk==0.36.3)".to_owned()
+    })?;
     let opts = rerun::SpawnOptions {
         port: DEFAULT_PORT,
+        executable_path: Some(exe.display().to_string()),
         extra_args: vec!["--bind".into(), "127.0.0.1".into()],
         ..Default::default()
     };
@@ -327,8 +338,9 @@ fn log_geom(rec: &RecordingStream, entity: &str, g: &GeomShape) -> Result<()> {
     let quat = rerun::Quaternion::from_wxyz(g.quat.map(|v| v as f32));
     match g.kind {
         GeomKind::Plane => {
-            let hx = if g.size[0] > 0.0 { g.size[0] } else { 20.0 };
-            let hy = if g.size[1] > 0.0 { g.size[1] } else { 20.0 };
+            // A patch of the (often 40 m) floor, so that the viewer's camera frames the robot.
+            let hx = if g.size[0] > 0.0 { g.size[0].min(4.0) } else { 4.0 };
+            let hy = if g.size[1] > 0.0 { g.size[1].min(4.0) } else { 4.0 };
             rec.log_static(
                 entity,
                 &rerun::Boxes3D::from_centers_and_half_sizes([f(g.pos)], [[hx as f32, hy as f32, 0.001]])
@@ -392,7 +404,18 @@ fn blueprint() -> Blueprint {
     Blueprint::new(Grid::new([
         TimeSeriesView::new("evaluation").with_origin("/eval").into(),
         Spatial3DView::new("rollout").with_origin("/rollout").into(),
-        TimeSeriesView::new("training").with_origin("/train").into(),
+        TimeSeriesView::new("episodes")
+            .with_origin("/train")
+            .with_contents(["/train/episode_return", "/train/episode_length"])
+            .into(),
+        TimeSeriesView::new("losses")
+            .with_origin("/train")
+            .with_contents(["/train/critic_loss", "/train/actor_loss", "/train/alpha_loss"])
+            .into(),
+        TimeSeriesView::new("critic and policy")
+            .with_origin("/train")
+            .with_contents(["/train/q_mean", "/train/entropy", "/train/alpha", "/train/steps_per_s"])
+            .into(),
         TimeSeriesView::new("bias").with_origin("/bias").into(),
     ]))
     .with_time_panel(TimePanel::new().with_timeline("env_step"))
