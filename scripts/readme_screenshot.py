@@ -8,6 +8,9 @@ Chromium (software WebGL) over the DevTools protocol, waits for it to render, an
 """
 import base64
 import json
+import os
+import signal
+import tempfile
 import subprocess
 import sys
 import time
@@ -23,15 +26,18 @@ viewer = subprocess.Popen(
     [str(rerun), str(rrd), "--serve-web", "--bind", "127.0.0.1", "--port", "9876", "--web-viewer-port", "9090"],
     stdout=subprocess.DEVNULL,
     stderr=subprocess.DEVNULL,
+    start_new_session=True,  # the pip `rerun` is a wrapper: kill its whole group at the end
 )
+profile = tempfile.mkdtemp()  # a fresh profile: no blueprint cached from an earlier recording
 chrome = subprocess.Popen(
     [
         "chromium", "--headless=new", "--no-sandbox", "--disable-gpu-sandbox", "--use-angle=swiftshader",
         "--enable-unsafe-swiftshader", "--remote-debugging-port=9222", "--remote-debugging-address=127.0.0.1",
-        "--window-size=1600,900", "--remote-allow-origins=http://127.0.0.1:9222", "about:blank",
+        "--window-size=1600,900", f"--user-data-dir={profile}", "--remote-allow-origins=http://127.0.0.1:9222", "about:blank",
     ],
     stdout=subprocess.DEVNULL,
     stderr=subprocess.DEVNULL,
+    start_new_session=True,
 )
 try:
     for _ in range(60):
@@ -60,5 +66,5 @@ try:
     out.write_bytes(base64.b64decode(shot["data"]))
     print(f"wrote {out}")
 finally:
-    chrome.terminate()
-    viewer.terminate()
+    for p in (chrome, viewer):
+        os.killpg(p.pid, signal.SIGTERM)
