@@ -101,7 +101,7 @@ struct Panel {
     series: Vec<Series>,
 }
 
-/// Draws `panels` in a grid on `root`, with shared y range if `share_y`.
+/// Draws `panels` in a grid on `root`, with shared axes if `share_y`.
 fn draw_panels<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
@@ -135,12 +135,14 @@ fn draw_panels<DB: DrawingBackend>(
     for (area, panel) in areas.iter().zip(panels) {
         let series: Vec<&Series> = panel.series.iter().collect();
         let (y0, y1) = if share_y { shared } else { range(&series) };
-        let x1 = series
-            .iter()
-            .flat_map(|s| &s.points)
-            .map(|p| p.0)
-            .fold(0.0f64, f64::max)
-            .max(1e-9);
+        let x_of = |ps: &[&Series]| {
+            ps.iter()
+                .flat_map(|s| &s.points)
+                .map(|p| p.0)
+                .fold(0.0f64, f64::max)
+                .max(1e-9)
+        };
+        let x1 = if share_y { x_of(&all) } else { x_of(&series) };
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 20))
             .margin(12)

@@ -83,11 +83,8 @@ fn reachable(addr: SocketAddr) -> bool {
 
 /// The `rerun` viewer binary: on PATH, else the one `scripts/bootstrap.sh --rerun` installs.
 fn viewer_binary() -> Option<PathBuf> {
-    let on_path = std::env::var_os("PATH").and_then(|p| {
-        std::env::split_paths(&p)
-            .map(|d| d.join("rerun"))
-            .find(|f| f.is_file())
-    });
+    let on_path =
+        std::env::var_os("PATH").and_then(|p| std::env::split_paths(&p).map(|d| d.join("rerun")).find(|f| f.is_file()));
     on_path.or_else(|| {
         let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/rerun-venv/bin/rerun");
         venv.is_file().then_some(venv)
