@@ -100,7 +100,8 @@ pub struct BiasReport {
     pub soft_bias: f64,
     /// Standard error of `true_value` over the M x R returns.
     pub true_value_sem: f64,
-    /// Env steps simulated.
+    /// Env steps simulated (a noise-free policy's R rollouts from one pair are identical, so
+    /// only one is simulated).
     pub env_steps: u64,
     /// Wall-clock seconds.
     pub seconds: f64,
@@ -189,8 +190,8 @@ fn start_lane(
     })))
 }
 
-/// Runs jobs from the shared counter until none are left; job `j` is rollout `j % R` of pair
-/// `j / R`.
+/// Runs jobs from the shared counter until none are left; job `j` is rollout `j % per_pair`
+/// of pair `j / per_pair`.
 #[allow(clippy::too_many_arguments)] // internal; `measure_bias` names them
 fn worker(
     buffer: &ReplayBuffer,
@@ -202,8 +203,9 @@ fn worker(
     alpha: f64,
     next_job: &AtomicUsize,
     seed: u64,
+    per_pair: usize,
 ) -> Result<Vec<Done>, BiasError> {
-    let jobs = pairs.len() * config.rollouts;
+    let jobs = pairs.len() * per_pair;
     let obs_dim = buffer.obs_dim();
     let noise_dim = policy.noise_dim();
     let max_steps = if config.max_steps == 0 {
@@ -228,7 +230,7 @@ fn worker(
                 Some(env) => env,
                 None => make_env().map_err(BiasError::MakeEnv)?,
             };
-            let i = pairs[job / config.rollouts];
+            let i = pairs[job / per_pair];
             match start_lane(env, buffer, i, job, gamma, max_steps, seed)? {
                 Started::Running(lane) => lanes.push(*lane),
                 Started::Ended(env, result) => {
@@ -326,14 +328,21 @@ pub fn measure_bias(
     } else {
         config.threads
     };
-    let jobs = pairs.len() * config.rollouts;
+    // A noise-free policy in a deterministic simulator repeats its rollout exactly from a
+    // restored state: simulate one per pair and count it R times (same numbers, R x fewer steps).
+    let per_pair = if policy.noise_dim() == 0 { 1 } else { config.rollouts };
+    let jobs = pairs.len() * per_pair;
     let workers = threads.min(jobs.div_ceil(config.lanes)).max(1);
     let next_job = AtomicUsize::new(0);
     let policies: Vec<Box<dyn BatchPolicy>> = (0..workers).map(|_| policy.boxed_clone()).collect();
     let run = || -> Result<Vec<Vec<Done>>, BiasError> {
         policies
             .into_par_iter()
-            .map(|p| worker(buffer, &pairs, config, make_env, p, gamma, alpha, &next_job, seed))
+            .map(|p| {
+                worker(
+                    buffer, &pairs, config, make_env, p, gamma, alpha, &next_job, seed, per_pair,
+                )
+            })
             .collect()
     };
     let results = if config.threads == 0 {
@@ -345,12 +354,19 @@ pub fn measure_bias(
             .map_err(|e| BiasError::Config(e.to_string()))?
             .install(run)?
     };
-    let mut ret = vec![0.0; jobs];
-    let mut soft = vec![0.0; jobs];
+    let r = config.rollouts;
+    let mut ret = vec![0.0; pairs.len() * r];
+    let mut soft = vec![0.0; pairs.len() * r];
     let mut env_steps = 0u64;
     for (job, g, s, steps) in results.into_iter().flatten() {
-        ret[job] = g;
-        soft[job] = s;
+        let slots = if per_pair == r {
+            job..job + 1
+        } else {
+            (job / per_pair) * r..(job / per_pair + 1) * r
+        };
+        for k in slots {
+            (ret[k], soft[k]) = (g, s);
+        }
         env_steps += steps as u64;
     }
     Ok(report(

@@ -250,13 +250,15 @@ fn a_deterministic_policy_gives_the_exact_value() {
         );
         assert!(p.true_std < 1e-12, "pair {}: std {}", p.index, p.true_std);
     }
-    // Every rollout runs to the horizon: steps = sum over pairs of (H - t) x R.
+    // Every rollout runs to the horizon, and a noise-free policy's R rollouts are identical, so
+    // one per pair is simulated: steps = sum over pairs of (H - t).
     let steps: u64 = r
         .per_pair
         .iter()
-        .map(|p| u64::from(H - buffer.state(p.index).unwrap().elapsed_steps) * 3)
+        .map(|p| u64::from(H - buffer.state(p.index).unwrap().elapsed_steps))
         .sum();
     assert_eq!(r.env_steps, steps);
+    assert_eq!(r.rollouts, 3);
 }
 
 #[test]
