@@ -214,6 +214,7 @@ impl Agent for DeterministicActorCritic {
 }
 
 /// The deterministic actor without exploration noise (bias rollouts).
+#[derive(Clone)]
 struct NoiseFreePolicy {
     actor: DeterministicActor,
     device: Device,
@@ -230,9 +231,6 @@ impl BatchPolicy for NoiseFreePolicy {
     }
 
     fn boxed_clone(&self) -> Box<dyn BatchPolicy> {
-        Box::new(Self {
-            actor: self.actor.clone(),
-            device: self.device.clone(),
-        })
+        Box::new(self.clone())
     }
 }

@@ -248,6 +248,7 @@ impl Agent for SoftActorCritic {
 }
 
 /// The squashed-Gaussian policy sampled with given noise (bias rollouts).
+#[derive(Clone)]
 struct SampledPolicy {
     actor: SquashedGaussianActor,
     device: Device,
@@ -267,10 +268,6 @@ impl BatchPolicy for SampledPolicy {
     }
 
     fn boxed_clone(&self) -> Box<dyn BatchPolicy> {
-        Box::new(Self {
-            actor: self.actor.clone(),
-            device: self.device.clone(),
-            act_dim: self.act_dim,
-        })
+        Box::new(self.clone())
     }
 }

@@ -184,10 +184,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         trainer.run_with_checkpoints(&checkpoint_path, &mut Fanout(sinks))
     };
     files.flush().ok();
-    let recorded = rerun.take().map(|r| {
-        r.finish();
-        r.path().display().to_string()
-    });
+    // Dropping the sink flushes the recording.
+    let recorded = rerun.take().map(|r| r.path().display().to_string());
     if let Some(p) = &progress {
         p.finish();
     }

@@ -6,7 +6,6 @@
 //! call and loses the data at flush, so the file is the record and the stream only the view.
 //! Anything started here binds 127.0.0.1.
 
-use std::collections::HashSet;
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -120,7 +119,6 @@ pub struct RerunSink {
     path: PathBuf,
     decimate: u64,
     geoms_logged: bool,
-    bodies: HashSet<String>,
 }
 
 impl RerunSink {
@@ -187,7 +185,6 @@ impl RerunSink {
             path,
             decimate: decimate.max(1),
             geoms_logged: false,
-            bodies: HashSet::new(),
         }))
     }
 
@@ -257,7 +254,6 @@ impl RerunSink {
         let frames = r.frames.len();
         for b in 0..r.frames[0].len() {
             let entity = format!("rollout/{}", name(b));
-            self.bodies.insert(entity.clone());
             let translations: Vec<[f32; 3]> = r.frames.iter().map(|f| f[b].pos.map(|v| v as f32)).collect();
             let quats: Vec<rerun::Quaternion> = r
                 .frames
