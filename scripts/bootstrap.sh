@@ -6,6 +6,8 @@
 #                                 (to regenerate the parity fixtures: tests/fixtures/record_gymnasium.py)
 #   scripts/bootstrap.sh --rerun  also .deps/rerun-venv with rerun-sdk[datafusion]==0.36.3 (the
 #                                 `rerun` viewer/CLI; the tests verify and read back .rrd files)
+# Intel oneMKL's runtime (PyPI `mkl` wheel) goes to .deps/mkl/lib: bc3 loads it at run time for
+# the critics' matrix products (bc3-core/src/blas.rs); BC3_NO_MKL=1 skips it (pure-Rust gemm).
 # Plots need a TrueType font: a system DejaVuSans/LiberationSans is used if present, else
 # DejaVuSans.ttf is taken from the pinned matplotlib wheel into .deps/fonts.
 set -euo pipefail
@@ -82,6 +84,30 @@ PY
   ln -sf libmujoco.so.3.17.0 "$deps/mujoco/lib/libmujoco.so"
   touch "$STAMP"
   say "MuJoCo $MUJOCO_VERSION in .deps/mujoco/lib, Gymnasium $GYM_VERSION XMLs in .deps/gymnasium/assets"
+fi
+
+MKL_VERSION=2026.2.0
+MKL_WHEEL="mkl-2026.2.0-py2.py3-none-manylinux_2_28_x86_64.whl"
+MKL_SHA256="eaab1875ce9f47ab3c66d5632cef06baf768c05781f2f28847bdbc4343500ed7"
+if [ "${BC3_NO_MKL:-0}" != 1 ] && [ ! -f "$deps/mkl/.ok-$MKL_VERSION" ]; then
+  fetch "mkl==$MKL_VERSION" "$MKL_WHEEL" "$MKL_SHA256"
+  rm -rf "$deps/mkl"
+  mkdir -p "$deps/mkl/lib"
+  # The single dynamic library, its core, the sequential threading layer, the LP64 interface
+  # and the per-CPU kernels it chooses from at run time (no MPI, ScaLAPACK or vector-math parts).
+  python3 - "$wheels/$MKL_WHEEL" "$deps/mkl/lib" <<'PY'
+import sys, zipfile, pathlib
+wheel, out = sys.argv[1], pathlib.Path(sys.argv[2])
+keep = {f"libmkl_{p}.so.3" for p in ("rt", "core", "sequential", "intel_lp64", "def", "mc3", "avx2", "avx512", "avx10")}
+with zipfile.ZipFile(wheel) as z:
+    found = [n for n in z.namelist() if pathlib.Path(n).name in keep]
+    for name in found:
+        (out / pathlib.Path(name).name).write_bytes(z.read(name))
+    assert len(found) == len(keep), f"{wheel} lacks {keep - {pathlib.Path(n).name for n in found}}"
+PY
+  rm -f "$wheels/$MKL_WHEEL" # 220 MB; the extracted libraries are all bc3 needs
+  touch "$deps/mkl/.ok-$MKL_VERSION"
+  say "MKL $MKL_VERSION runtime in .deps/mkl/lib"
 fi
 
 if [ "$want_venv" = 1 ] && [ ! -x "$deps/venv/bin/python" -o ! -f "$deps/venv/.ok" ]; then

@@ -8,4 +8,5 @@ cd "$root"
 cargo fmt --all -- --check
 # The .rrd read-back test must not skip here (it may when a bare `cargo test` lacks the venv).
 export BC3_REQUIRE_RERUN=1
+export BC3_REQUIRE_MKL=1 # the bootstrap installs MKL; its tests must not skip in CI
 cargo test --release --workspace "$@"

@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use bc3_core::burn::tensor::{Device, Distribution, Tensor};
+use bc3_core::ensemble_op::ensemble_affine;
 use bc3_core::mlp::Mlp;
 use bc3_core::{Activation, CriticEnsembleConfig, device_by_name};
 use clap::Args;
@@ -60,22 +61,24 @@ fn time_ms(iters: usize, repeats: usize, mut f: impl FnMut()) -> f64 {
     median((0..repeats).map(|_| once_ms(iters, &mut f)).collect())
 }
 
-/// Times `a` and `b` interleaved (a, b, a, b, ...) so that machine noise hits both alike:
-/// median ms of each and the median of the per-repeat ratios `b / a`.
-fn time_pair(iters: usize, repeats: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f64, f64) {
+/// Times `a`, `b` and `c` interleaved (a, b, c, a, b, c, ...) so that machine noise hits all
+/// alike: median ms of each and the medians of the per-repeat ratios `b / a` and `c / a`.
+fn time_three(iters: usize, repeats: usize, mut a: impl FnMut(), mut b: impl FnMut(), mut c: impl FnMut()) -> [f64; 5] {
     for _ in 0..3 {
         a();
         b();
+        c();
     }
-    let (mut ta, mut tb, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+    let mut t: [Vec<f64>; 5] = Default::default();
     for _ in 0..repeats {
         let x = once_ms(iters, &mut a);
         let y = once_ms(iters, &mut b);
-        ta.push(x);
-        tb.push(y);
-        ratio.push(y / x);
+        let z = once_ms(iters, &mut c);
+        for (v, s) in t.iter_mut().zip([x, y, z, y / x, z / x]) {
+            v.push(s);
+        }
     }
-    (median(ta), median(tb), median(ratio))
+    t.map(median)
 }
 
 /// Multiply-adds x 2 of one forward pass of K critics on N samples each.
@@ -87,16 +90,24 @@ fn random<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
     Tensor::random(shape, Distribution::Normal(0.0, 1.0), device)
 }
 
-/// Plain `[K*N, 256] x [256, 256]` matmul GFLOP/s: the backend's own ceiling for this size.
-fn matmul_ceiling(device: &Device, rows: usize, iters: usize, repeats: usize) -> f64 {
+/// `[K*N, 256] x [256, 256]` GFLOP/s without autodiff, through burn's own matmul and through
+/// the fused layer's kernel: the ceilings of this size on this machine.
+fn matmul_ceilings(device: &Device, rows: usize, iters: usize, repeats: usize) -> (f64, f64) {
     let device = device.clone().inner();
     let a = random([rows, HIDDEN], &device);
     let b = random([HIDDEN, HIDDEN], &device);
-    let ms = time_ms(iters, repeats, || {
+    let burn_ms = time_ms(iters, repeats, || {
         let c = a.clone().matmul(b.clone());
         let _ = c.into_data();
     });
-    2.0 * (rows * HIDDEN * HIDDEN) as f64 / ms / 1e6
+    let (a3, b3) = (a.clone().unsqueeze::<3>(), b.clone().unsqueeze::<3>());
+    let bias = Tensor::<3>::zeros([1, 1, HIDDEN], &device);
+    let fused_ms = time_ms(iters, repeats, || {
+        let c = ensemble_affine(a3.clone(), b3.clone(), bias.clone());
+        let _ = c.into_data();
+    });
+    let flops = 2.0 * (rows * HIDDEN * HIDDEN) as f64 / 1e6;
+    (flops / burn_ms, flops / fused_ms)
 }
 
 /// Runs the benchmark and prints its table.
@@ -105,9 +116,21 @@ pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
         "bench ensemble: forward + backward, batch {} per member, hidden 2 x {HIDDEN}, {} iters x {} repeats (median)",
         args.batch, args.iters, args.repeats
     );
+    println!("matrix products: {}", bc3_core::blas::describe());
+    println!("separate = K MLPs through the same fused kernel; burn Linear = K MLPs of plain burn `Linear`s");
     println!(
-        "{:<8} {:<9} {:>2} {:>12} {:>13} {:>9} {:>14} {:>16}",
-        "device", "shape", "K", "stacked ms", "separate ms", "speedup", "stacked GF/s", "matmul ceiling"
+        "{:<8} {:<9} {:>2} {:>11} {:>12} {:>8} {:>10} {:>8} {:>13} {:>11} {:>11}",
+        "device",
+        "shape",
+        "K",
+        "stacked ms",
+        "separate ms",
+        "speedup",
+        "Linear ms",
+        "speedup",
+        "stacked GF/s",
+        "fused ceil",
+        "burn ceil"
     );
     for name in &args.devices {
         let device = device_by_name(name)?;
@@ -133,27 +156,32 @@ pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
                 let act_k: Vec<Tensor<2>> = (0..k)
                     .map(|i| act.clone().narrow(0, i, 1).reshape([n, act_dim]))
                     .collect();
-                let (stacked_ms, separate_ms, speedup) = time_pair(
+                let separate_pass = |linear: bool| {
+                    let qs: Vec<Tensor<2>> = separate
+                        .iter()
+                        .zip(obs_k.iter().zip(&act_k))
+                        .map(|(m, (o, a))| {
+                            let x = Tensor::cat(vec![o.clone(), a.clone()], 1);
+                            if linear { m.forward_linear(x) } else { m.forward(x) }
+                        })
+                        .collect();
+                    let _grads = Tensor::cat(qs, 0).mean().backward();
+                };
+                let [stacked_ms, separate_ms, linear_ms, sep_ratio, lin_ratio] = time_three(
                     args.iters,
                     args.repeats,
                     || {
                         let q = stacked.forward(obs.clone(), act.clone());
                         let _grads = q.mean().backward();
                     },
-                    || {
-                        let qs: Vec<Tensor<2>> = separate
-                            .iter()
-                            .zip(obs_k.iter().zip(&act_k))
-                            .map(|(m, (o, a))| m.forward(Tensor::cat(vec![o.clone(), a.clone()], 1)))
-                            .collect();
-                        let _grads = Tensor::cat(qs, 0).mean().backward();
-                    },
+                    || separate_pass(false),
+                    || separate_pass(true),
                 );
                 // Backward is about twice the forward's work (weight and input gradients).
                 let gflops = 3.0 * forward_flops(k, n, obs_dim + act_dim) / stacked_ms / 1e6;
-                let ceiling = matmul_ceiling(&device, k * n, args.iters, args.repeats);
+                let (burn_ceil, fused_ceil) = matmul_ceilings(&device, k * n, args.iters, args.repeats);
                 println!(
-                    "{name:<8} {shape:<9} {k:>2} {stacked_ms:>12.3} {separate_ms:>13.3} {speedup:>8.2}x {gflops:>14.1} {ceiling:>11.1} GF/s"
+                    "{name:<8} {shape:<9} {k:>2} {stacked_ms:>11.3} {separate_ms:>12.3} {sep_ratio:>7.2}x {linear_ms:>10.3} {lin_ratio:>7.2}x {gflops:>13.1} {fused_ceil:>6.1} GF/s {burn_ceil:>6.1} GF/s"
                 );
             }
         }

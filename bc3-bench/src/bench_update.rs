@@ -28,6 +28,12 @@ pub struct BenchUpdateArgs {
     /// Repeats; the median is reported.
     #[arg(long, default_value_t = 5)]
     repeats: usize,
+    /// Variants to measure (`sac_k2_min`, `bc3_k5_mean`).
+    #[arg(long, value_delimiter = ',', default_value = "sac_k2_min,bc3_k5_mean")]
+    variants: Vec<String>,
+    /// Shapes to measure (`Hopper`: obs 11, act 3; `Humanoid`: obs 348, act 17).
+    #[arg(long, value_delimiter = ',', default_value = "Hopper,Humanoid")]
+    shapes: Vec<String>,
     /// Internal: measure in this process and print one line per case.
     #[arg(long, hide = true)]
     child: bool,
@@ -70,11 +76,29 @@ fn filled_buffer(obs_dim: usize, act_dim: usize) -> ReplayBuffer {
     buf
 }
 
+/// Refuses variant or shape names that no case has, naming the valid ones.
+fn check_names(args: &BenchUpdateArgs) -> Result<()> {
+    for v in &args.variants {
+        if !CASES.iter().any(|c| c.0 == v) {
+            bail!("unknown variant '{v}'; valid: sac_k2_min, bc3_k5_mean");
+        }
+    }
+    for s in &args.shapes {
+        if !CASES.iter().any(|c| c.1 == s) {
+            bail!("unknown shape '{s}'; valid: Hopper, Humanoid");
+        }
+    }
+    Ok(())
+}
+
 fn child(args: &BenchUpdateArgs) -> Result<()> {
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
+    let selected = CASES
+        .into_iter()
+        .filter(|c| args.variants.iter().any(|v| v == c.0) && args.shapes.iter().any(|s| s == c.1));
     for name in &args.devices {
         let device = device_by_name(name)?;
-        for (variant, shape, obs_dim, act_dim) in CASES {
+        for (variant, shape, obs_dim, act_dim) in selected.clone() {
             let config = match variant {
                 "sac_k2_min" => AgentConfig {
                     actor_lr: 3e-4,
@@ -111,6 +135,7 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
 
 /// Runs the benchmark and prints its table.
 pub fn run(args: &BenchUpdateArgs) -> Result<()> {
+    check_names(args)?;
     if args.child {
         return child(args);
     }
@@ -118,6 +143,7 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
         "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",
         args.iters, args.repeats
     );
+    println!("matrix products: {}", bc3_core::blas::describe());
     println!(
         "{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10}",
         "device", "threads", "variant", "shape", "updates/s", "ms/update", "peak MiB"
@@ -136,6 +162,10 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
             ])
             .arg("--devices")
             .arg(args.devices.join(","))
+            .arg("--variants")
+            .arg(args.variants.join(","))
+            .arg("--shapes")
+            .arg(args.shapes.join(","))
             .env("RAYON_NUM_THREADS", t.to_string())
             .env("MATMUL_NUM_THREADS", t.to_string())
             .status()

@@ -202,6 +202,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         "steps": summary.steps, "updates": summary.updates,
         "final_eval_mean": final_eval, "best_eval_mean": best,
         "evaluations": summary.evaluations,
+        // Bit-identical reruns need the same product library (MKL and the gemm crate round differently).
+        "matrix_products": bc3_core::blas::describe(),
     });
     write_atomic(
         &run_dir.join("summary.json"),

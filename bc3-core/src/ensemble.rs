@@ -6,6 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::activation::Activation;
+use crate::ensemble_op::ensemble_affine;
 
 /// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.
 #[derive(Module, Debug)]
@@ -54,13 +55,13 @@ impl EnsembleLinear {
 
     /// Member k on `x[k]`: `[K, N, in] -> [K, N, out]`, one batched matmul.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        x.matmul(self.weight.val()) + self.bias.val()
+        ensemble_affine(x, self.weight.val(), self.bias.val())
     }
 
     /// Every member on the same `x`: `[N, in] -> [K, N, out]`. The input is broadcast as
     /// `[1, N, in]` against the `[K, in, out]` weights, so it is never copied K times.
     pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
-        x.unsqueeze::<3>().matmul(self.weight.val()) + self.bias.val()
+        ensemble_affine(x.unsqueeze::<3>(), self.weight.val(), self.bias.val())
     }
 }
 

@@ -5,6 +5,8 @@
 //! - [`actor`]: [`SquashedGaussianActor`] (SAC/BC3) and [`DeterministicActor`] (TD3/DDPG).
 //! - [`aggregate`]: the [`Aggregate`] trait and the built-in rules ([`AggregateRule`]).
 //! - [`replay`]: the [`ReplayBuffer`] with bagged sampling ([`BaggingMode`]).
+//! - [`ensemble_op`]: the ensemble's affine layer as one fused backend operation.
+//! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 
@@ -14,8 +16,10 @@ pub use burn;
 pub mod activation;
 pub mod actor;
 pub mod aggregate;
+pub mod blas;
 pub mod device;
 pub mod ensemble;
+pub mod ensemble_op;
 pub mod env;
 pub mod mlp;
 pub mod polyak;

@@ -7,6 +7,7 @@ use rand::Rng;
 
 use crate::activation::Activation;
 use crate::ensemble::uniform_init;
+use crate::ensemble_op::{ensemble_affine, has_fused_affine};
 
 /// `Linear -> act -> ... -> Linear`, torch-`nn.Linear`-like init (U(+-1/sqrt(in))).
 #[derive(Module, Debug)]
@@ -32,8 +33,36 @@ impl Mlp {
         Self { layers, activation }
     }
 
-    /// `[..., in] -> [..., out]`.
-    pub fn forward<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
+    /// `[..., in] -> [..., out]`. On devices with the fused affine operation every layer runs
+    /// as a one-member [`ensemble_affine`] on the flattened rows, which spares Flex's
+    /// zero-fill + copy of each matmul output and the separate bias pass.
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        if !has_fused_affine(&x.device()) {
+            return self.forward_linear(x);
+        }
+        let dims = x.dims();
+        let rows = dims[..D - 1].iter().product();
+        let mut h = x.reshape([1, rows, dims[D - 1]]);
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let [d_in, d_out] = layer.weight.dims();
+            let bias = match &layer.bias {
+                Some(b) => b.val().reshape([1, 1, d_out]),
+                None => Tensor::zeros([1, 1, d_out], &h.device()),
+            };
+            h = ensemble_affine(h, layer.weight.val().reshape([1, d_in, d_out]), bias);
+            if i < last {
+                h = self.activation.apply(h);
+            }
+        }
+        let mut out = dims;
+        out[D - 1] = h.dims()[2];
+        h.reshape(out)
+    }
+
+    /// The same map through burn's own `Linear` layers: what devices without the fused
+    /// operation run, and the plain-burn baseline of `bench ensemble`.
+    pub fn forward_linear<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);

@@ -223,3 +223,130 @@ fn from_tensors_rejects_mismatched_bias() {
     let r = std::panic::catch_unwind(|| bc3_core::EnsembleLinear::from_tensors(w, b));
     assert!(r.is_err());
 }
+
+/// The gradient with respect to the critics' input, which the actor loss follows back into the
+/// policy: per-member batches get each member's own gradient, a shared batch the sum over members.
+#[test]
+fn input_gradients_match_separate_mlps() {
+    for (name, device) in cpu_devices() {
+        let ens = CriticEnsembleConfig::new(K, OBS, ACT)
+            .with_hidden(vec![16, 8])
+            .init(&mut rng(), &device);
+        let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
+        let coef = random([K, N], &device);
+
+        // Shared batch: d/d act of sum_k sum_n coef[k, n] Q_k(obs_n, act_n).
+        let obs = random([N, OBS], &device);
+        let act = random([N, ACT], &device).require_grad();
+        let q = ens.forward_shared(obs.clone(), act.clone());
+        let grads = (q * coef.clone()).sum().backward();
+        let got = vec(act.grad(&grads).unwrap());
+        let mut want = vec![0.0f32; N * ACT];
+        for (k, layers) in members.iter().enumerate() {
+            let a = leaf(act.clone(), &device);
+            let qk = mlp(layers, Tensor::cat(vec![obs.clone(), a.clone()], 1)).reshape([N]);
+            let ck = coef.clone().narrow(0, k, 1).reshape([N]);
+            let g = vec(a.grad(&(qk * ck).sum().backward()).unwrap());
+            want.iter_mut().zip(g).for_each(|(w, x)| *w += x);
+        }
+        assert_close(&got, &want, &format!("{name} shared d/d act"));
+
+        // Per-member batches, the input handed over transposed (strided) to exercise any layout.
+        let obs = random([K, OBS, N], &device).swap_dims(1, 2);
+        let act = random([K, N, ACT], &device).require_grad();
+        let q = ens.forward(obs.clone(), act.clone());
+        let grads = (q * coef.clone()).sum().backward();
+        let got = vec3(act.grad(&grads).unwrap());
+        for (k, layers) in members.iter().enumerate() {
+            let o = obs.clone().narrow(0, k, 1).reshape([N, OBS]);
+            let a = leaf(act.clone().narrow(0, k, 1).reshape([N, ACT]), &device);
+            let qk = mlp(layers, Tensor::cat(vec![o, a.clone()], 1)).reshape([N]);
+            let ck = coef.clone().narrow(0, k, 1).reshape([N]);
+            let want = vec(a.grad(&(qk * ck).sum().backward()).unwrap());
+            assert_close(
+                &got[k * N * ACT..(k + 1) * N * ACT],
+                &want,
+                &format!("{name} per-member d/d act member {k}"),
+            );
+        }
+    }
+}
+
+/// The fused layer itself, on a stride pattern the network never produces (both operands
+/// transposed views), against burn's own matmul + add.
+#[test]
+fn fused_affine_matches_matmul_plus_bias_on_strided_operands() {
+    fused_affine_case("");
+    bc3_core::blas::without_mkl(|| fused_affine_case(" (gemm crate)"));
+}
+
+fn fused_affine_case(kernel: &str) {
+    for (name, device) in cpu_devices() {
+        let name = format!("{name}{kernel}");
+        let x = random([K, 7, N], &device).swap_dims(1, 2); // [K, N, 7], strided
+        let w = random([K, 5, 7], &device).swap_dims(1, 2).require_grad(); // [K, 7, 5], strided
+        let b = random([K, 1, 5], &device).require_grad();
+        let got = bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone());
+        let want = x.clone().matmul(w.clone()) + b.clone();
+        assert_close(&vec3(got.clone()), &vec3(want.clone()), &format!("{name} forward"));
+        let coef = random([K, N, 5], &device);
+        let g1 = (got * coef.clone()).sum().backward();
+        let g2 = (want * coef).sum().backward();
+        assert_close(
+            &vec3(w.grad(&g1).unwrap()),
+            &vec3(w.grad(&g2).unwrap()),
+            &format!("{name} dW"),
+        );
+        assert_close(
+            &vec3(b.grad(&g1).unwrap()),
+            &vec3(b.grad(&g2).unwrap()),
+            &format!("{name} db"),
+        );
+    }
+}
+
+/// The actors' `Mlp` runs its layers through the fused operation; it must equal burn's own
+/// `Linear` layers in the output, the parameter gradients and the input gradient, for 2-D and
+/// 3-D inputs.
+#[test]
+fn mlp_through_the_fused_layer_matches_burn_linear() {
+    use bc3_core::Activation;
+    use bc3_core::mlp::Mlp;
+    for (name, device) in cpu_devices() {
+        let net = Mlp::new(&[OBS, 16, 8, 3], Activation::Relu, &mut rng(), &device);
+        let x = random([K, N, OBS], &device).require_grad();
+        let coef = random([K, N, 3], &device);
+        let y = net.forward(x.clone());
+        assert_eq!(y.dims(), [K, N, 3]);
+        let g1 = (y.clone() * coef.clone()).sum().backward();
+
+        let xr = leaf(x.clone(), &device);
+        let mut h = xr.clone();
+        for (i, l) in net.layers.iter().enumerate() {
+            h = l.forward(h);
+            if i + 1 < net.layers.len() {
+                h = relu(h);
+            }
+        }
+        assert_close(&vec3(y), &vec3(h.clone()), &format!("{name} mlp forward"));
+        let g2 = (h * coef).sum().backward();
+        assert_close(
+            &vec3(x.grad(&g1).unwrap()),
+            &vec3(xr.grad(&g2).unwrap()),
+            &format!("{name} mlp dx"),
+        );
+        for (i, l) in net.layers.iter().enumerate() {
+            // Both passes accumulate into the same parameters' gradients: g1 holds the fused
+            // pass's, g2 the composed pass's.
+            assert_close(
+                &vec(l.weight.grad(&g1).unwrap()),
+                &vec(l.weight.grad(&g2).unwrap()),
+                &format!("{name} mlp dW layer {i}"),
+            );
+        }
+        let x2 = random([N, OBS], &device);
+        let y2 = net.forward(x2.clone());
+        let y3 = net.forward(x2.unsqueeze::<3>());
+        assert_close(&vec(y2), &vec3(y3).to_vec(), &format!("{name} mlp 2-D"));
+    }
+}

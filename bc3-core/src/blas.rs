@@ -1,0 +1,278 @@
+//! Which f32 matrix product the fused ensemble layers use on CPU: Intel oneMKL's `cblas_sgemm`
+//! when its runtime is present (PyTorch's CPU build uses the same library), else the pure-Rust
+//! `gemm` crate that burn-flex itself uses.
+//!
+//! On this project's x86 machines `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only
+//! (~86-90 GF/s on one core at the critics' shapes) while MKL's AVX-512 kernels reach ~130-150:
+//! the critic ensemble's products are most of an update, so this decides whether bc3 keeps up
+//! with PyTorch. MKL is loaded at run time (no link-time dependency: a build without it works
+//! everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from `.deps/mkl/lib`, where
+//! `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. `BC3_BLAS=gemm` turns
+//! it off. MKL runs single-threaded (bc3 parallelises across rollouts and runs, not inside a
+//! product) in strict conditional-numerical-reproducibility mode, so the same run gives the
+//! same bits whatever the buffers' alignment; it is not used where that mode cannot be set.
+
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// `cblas_sgemm` (row-major, LP64).
+type Sgemm = unsafe extern "C" fn(
+    layout: i32,
+    trans_a: i32,
+    trans_b: i32,
+    m: i32,
+    n: i32,
+    k: i32,
+    alpha: f32,
+    a: *const f32,
+    lda: i32,
+    b: *const f32,
+    ldb: i32,
+    beta: f32,
+    c: *mut f32,
+    ldc: i32,
+);
+
+const ROW_MAJOR: i32 = 101;
+const NO_TRANS: i32 = 111;
+const TRANS: i32 = 112;
+const THREADING_SEQUENTIAL: i32 = 1;
+const CBWR_AUTO: i32 = 2;
+const CBWR_STRICT: i32 = 0x10000;
+
+/// A loaded MKL runtime.
+pub struct Mkl {
+    sgemm: Sgemm,
+    /// Where it was loaded from.
+    pub path: PathBuf,
+    /// MKL's own version string.
+    pub version: String,
+    _lib: libloading::Library,
+}
+
+/// The MKL the bootstrap installs, relative to this crate's source (like the MuJoCo rpath).
+const BOOTSTRAP_MKL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/mkl/lib/libmkl_rt.so.3");
+
+impl Mkl {
+    /// Loads `path` and puts it in sequential, strictly reproducible mode.
+    fn load(path: PathBuf) -> Result<Self, String> {
+        // SAFETY: loading MKL runs its initialisers, which have no preconditions; the symbols
+        // are looked up with the C signatures from MKL's `mkl_cblas.h` / `mkl_service.h`.
+        unsafe {
+            let lib = libloading::Library::new(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let set_layer: libloading::Symbol<unsafe extern "C" fn(i32) -> i32> =
+                lib.get(b"MKL_Set_Threading_Layer\0").map_err(|e| e.to_string())?;
+            set_layer(THREADING_SEQUENTIAL);
+            let cbwr: libloading::Symbol<unsafe extern "C" fn(i32) -> i32> =
+                lib.get(b"MKL_CBWR_Set\0").map_err(|e| e.to_string())?;
+            let status = cbwr(CBWR_AUTO | CBWR_STRICT);
+            if status != 0 {
+                return Err(format!("MKL refused strict reproducible mode (status {status})"));
+            }
+            let version_fn: libloading::Symbol<unsafe extern "C" fn(*mut u8, i32)> =
+                lib.get(b"MKL_Get_Version_String\0").map_err(|e| e.to_string())?;
+            let mut buf = [0u8; 256];
+            version_fn(buf.as_mut_ptr(), buf.len() as i32);
+            let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+            let version = String::from_utf8_lossy(&buf[..end]).trim().to_owned();
+            let sgemm: Sgemm = *lib.get::<Sgemm>(b"cblas_sgemm\0").map_err(|e| e.to_string())?;
+            Ok(Self {
+                sgemm,
+                path,
+                version,
+                _lib: lib,
+            })
+        }
+    }
+
+    /// `c = a @ b + beta * c` for one row-major `[m, n]` block `c` (leading dimension n), with
+    /// `a` `[m, k]` and `b` `[k, n]` given by (row, column) element strides. `false` when a
+    /// stride pattern is not expressible in BLAS (neither stride of an operand is 1); the
+    /// caller then uses another kernel.
+    ///
+    /// # Safety
+    /// The pointers must address every element the shapes and strides describe, and `c` must
+    /// be writable for `m * n` elements (readable too when `beta` is not 0).
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn sgemm(
+        &self,
+        [m, n, k]: [usize; 3],
+        a: *const f32,
+        [a_rs, a_cs]: [isize; 2],
+        b: *const f32,
+        [b_rs, b_cs]: [isize; 2],
+        beta: f32,
+        c: *mut f32,
+    ) -> bool {
+        let (Some((ta, lda)), Some((tb, ldb))) = (operand(m, k, a_rs, a_cs), operand(k, n, b_rs, b_cs)) else {
+            return false;
+        };
+        let fits = |x: usize| i32::try_from(x).is_ok();
+        if !(fits(m) && fits(n) && fits(k) && fits(lda) && fits(ldb)) {
+            return false;
+        }
+        // SAFETY: upheld by the caller; the transposition flags and leading dimensions describe
+        // exactly the strided operands.
+        unsafe {
+            (self.sgemm)(
+                ROW_MAJOR, ta, tb, m as i32, n as i32, k as i32, 1.0, a, lda as i32, b, ldb as i32, beta, c, n as i32,
+            )
+        };
+        true
+    }
+}
+
+/// BLAS view of a `[rows, cols]` operand with element strides (row, col): no-transpose with
+/// leading dimension = row stride, or transpose of a row-major `[cols, rows]` with leading
+/// dimension = column stride. Strides of size-1 dimensions are free.
+fn operand(rows: usize, cols: usize, rs: isize, cs: isize) -> Option<(i32, usize)> {
+    let ld = |s: isize, min: usize| if s > 0 { (s as usize).max(min) } else { min };
+    if (cs == 1 || cols == 1) && (rs >= cols as isize || rows == 1) {
+        Some((NO_TRANS, ld(rs, cols.max(1))))
+    } else if (rs == 1 || rows == 1) && (cs >= rows as isize || cols == 1) {
+        Some((TRANS, ld(cs, rows.max(1))))
+    } else {
+        None
+    }
+}
+
+/// The MKL runtime, loaded on first use; `None` when absent or turned off (`BC3_BLAS=gemm`).
+pub fn mkl() -> Option<&'static Mkl> {
+    static MKL: OnceLock<Option<Mkl>> = OnceLock::new();
+    MKL.get_or_init(|| {
+        if std::env::var("BC3_BLAS").is_ok_and(|v| v == "gemm") {
+            return None;
+        }
+        let path = std::env::var_os("BC3_MKL").map_or_else(|| PathBuf::from(BOOTSTRAP_MKL), PathBuf::from);
+        if !path.exists() {
+            return None;
+        }
+        match Mkl::load(path) {
+            Ok(mkl) => Some(mkl),
+            Err(e) => {
+                eprintln!("bc3: not using MKL ({e}); matrix products fall back to the gemm crate");
+                None
+            }
+        }
+    })
+    .as_ref()
+}
+
+thread_local! {
+    /// Set inside [`without_mkl`]: this thread's products use the gemm crate.
+    static GEMM_ONLY: Cell<bool> = const { Cell::new(false) };
+}
+
+/// The MKL this thread's products use now: [`mkl`] unless inside [`without_mkl`].
+pub fn active() -> Option<&'static Mkl> {
+    if GEMM_ONLY.get() { None } else { mkl() }
+}
+
+/// Runs `f` with MKL turned off on this thread, for side-by-side comparisons and for testing
+/// the pure-Rust fallback in a process that has MKL.
+pub fn without_mkl<T>(f: impl FnOnce() -> T) -> T {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            GEMM_ONLY.set(self.0);
+        }
+    }
+    let _restore = Restore(GEMM_ONLY.replace(true));
+    f()
+}
+
+/// One line naming the matrix-product library in use, for benchmark and run headers.
+pub fn describe() -> String {
+    match active() {
+        Some(m) => format!("MKL ({}, {})", m.version, m.path.display()),
+        None => "gemm crate (pure Rust; MKL not found or BC3_BLAS=gemm)".to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A naive f64 product of strided operands, the independent reference.
+    fn reference(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &[f32],
+        [ars, acs]: [usize; 2],
+        b: &[f32],
+        [brs, bcs]: [usize; 2],
+    ) -> Vec<f64> {
+        let mut c = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                c[i * n + j] = (0..k)
+                    .map(|p| a[i * ars + p * acs] as f64 * b[p * brs + j * bcs] as f64)
+                    .sum();
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn operands_map_to_blas_transposition_and_leading_dimension() {
+        assert_eq!(operand(4, 3, 3, 1), Some((NO_TRANS, 3))); // row-major
+        assert_eq!(operand(4, 3, 8, 1), Some((NO_TRANS, 8))); // padded rows
+        assert_eq!(operand(4, 3, 1, 4), Some((TRANS, 4))); // a transposed view
+        assert_eq!(operand(1, 3, 0, 1), Some((NO_TRANS, 3))); // one row: its stride is free
+        assert_eq!(operand(4, 1, 1, 0), Some((NO_TRANS, 1))); // one column
+        assert_eq!(operand(4, 3, 2, 2), None); // neither stride is 1
+        assert_eq!(operand(4, 3, -3, 1), None); // flipped rows
+    }
+
+    #[test]
+    fn mkl_products_match_an_f64_reference_on_every_layout() {
+        let Some(mkl) = mkl() else {
+            assert!(
+                std::env::var("BC3_REQUIRE_MKL").is_err(),
+                "BC3_REQUIRE_MKL is set but MKL did not load: run scripts/bootstrap.sh"
+            );
+            eprintln!("MKL not present: skipped");
+            return;
+        };
+        let (m, n, k) = (5, 7, 6);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 23) as f32 / 7.0 - 1.5).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 104729) % 31) as f32 / 9.0 - 1.7).collect();
+        // a as row-major [m, k] or column-major (transposed storage), b likewise.
+        for (a_st, b_st) in [([k, 1], [n, 1]), ([1, m], [n, 1]), ([k, 1], [1, k]), ([1, m], [1, k])] {
+            let want = reference(m, n, k, &a, a_st, &b, b_st);
+            let st = |s: [usize; 2]| [s[0] as isize, s[1] as isize];
+            let product = |beta: f32, mut c: Vec<f32>| {
+                // SAFETY: the buffers hold every element the shapes and strides address.
+                let done = unsafe {
+                    mkl.sgemm(
+                        [m, n, k],
+                        a.as_ptr(),
+                        st(a_st),
+                        b.as_ptr(),
+                        st(b_st),
+                        beta,
+                        c.as_mut_ptr(),
+                    )
+                };
+                assert!(done, "{a_st:?} {b_st:?} is expressible in BLAS");
+                c
+            };
+            // beta 0 must not read the destination (NaN there would propagate); beta 1
+            // accumulates onto it.
+            for (beta, init) in [(0.0, f32::NAN), (1.0, 1.0)] {
+                let c = product(beta, vec![init; m * n]);
+                for (x, y) in c.iter().zip(&want) {
+                    let y = y + beta as f64;
+                    assert!(
+                        (*x as f64 - y).abs() < 1e-4,
+                        "{a_st:?} {b_st:?} beta {beta}: {x} vs {y}"
+                    );
+                }
+            }
+        }
+        assert!(without_mkl(|| active().is_none()));
+        assert!(active().is_some(), "without_mkl restores MKL afterwards");
+    }
+}

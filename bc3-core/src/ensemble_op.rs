@@ -1,0 +1,233 @@
+//! The ensemble's batched affine map `y[k] = x[k] @ w[k] + b[k]` as ONE backend operation with
+//! its own backward pass (a burn backend extension).
+//!
+//! Composed from burn's generic ops, each layer of the stacked critic costs two autodiff nodes
+//! (batched matmul, broadcast bias add), and on Flex every matmul output is first zero-filled
+//! and then copied once more into an aligned buffer (burn-flex 0.22 allocates it through
+//! `Bytes::from_bytes_vec`, which re-aligns a `Vec<u8>` by copying). Profiles of the critic's
+//! forward + backward put those two passes at ~9% of the time. Here the Flex kernel writes the
+//! bias rows into a fresh `f32` buffer and lets `gemm` accumulate the product onto them (one
+//! pass, no zeroing, no copy, no separate add), and the backward pass is one node computing
+//! the three gradients with the same copy-free batched matmul. Other backends run the default
+//! bodies, i.e. burn's own matmul and add, with the same single-node backward.
+
+// burn 0.22 deprecates burn-ndarray in favour of flex; the owner asked for both CPU backends.
+#![allow(deprecated)]
+
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, NdArray, TensorMetadata, backend_extension};
+use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
+
+/// Backends that run the ensemble's affine layers as one fused operation.
+#[backend_extension(NdArray, Flex, Autodiff)]
+pub trait EnsembleOps: Backend {
+    /// `x [Bx, N, in] @ w [K, in, out] + b [K, 1, out] -> [K, N, out]`, where `Bx` is K (each
+    /// member its own batch) or 1 (one batch shared by all members, never copied K times).
+    fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_add(Self::float_matmul(x, w), b)
+    }
+
+    /// Batched matmul `[Ba, M, K] @ [Bb, K, N] -> [max(Ba, Bb), M, N]` (a batch of 1 broadcasts),
+    /// the product the backward pass needs, without autodiff.
+    fn ensemble_matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_matmul(lhs, rhs)
+    }
+}
+
+impl EnsembleOps for NdArray {}
+
+impl EnsembleOps for Flex {
+    fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        match flex_batched_matmul(&x, &w, Some(&b)) {
+            Some(out) => out,
+            None => Self::float_add(Self::float_matmul(x, w), b),
+        }
+    }
+
+    fn ensemble_matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
+        flex_batched_matmul(&lhs, &rhs, None).unwrap_or_else(|| Self::float_matmul(lhs, rhs))
+    }
+}
+
+/// One autodiff node for the affine layer: the gradients of x, w and b from one output gradient.
+#[derive(Debug)]
+struct EnsembleAffineBackward;
+
+impl<B: Backend + EnsembleOps> Backward<B, 3> for EnsembleAffineBackward {
+    /// Checkpointed x (needed for dw), checkpointed w (needed for dx), and x's batch size.
+    type State = (Option<NodeId>, Option<NodeId>, usize);
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node); // [K, N, out]
+        let (x_state, w_state, x_batch) = ops.state;
+        let members = grad.shape()[0];
+        if let Some(node) = node_b {
+            grads.register::<B>(node.id, B::float_sum_dim(grad.clone(), 1));
+        }
+        if let Some(node) = node_w {
+            let x: FloatTensor<B> = checkpointer.retrieve_node_output(x_state.expect("x is checkpointed for dw"));
+            // [Bx, in, N] @ [K, N, out]: a shared batch broadcasts over the members.
+            let dw = B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone());
+            grads.register::<B>(node.id, dw);
+        }
+        if let Some(node) = node_x {
+            let w: FloatTensor<B> = checkpointer.retrieve_node_output(w_state.expect("w is checkpointed for dx"));
+            let mut dx = B::ensemble_matmul(grad, B::float_swap_dims(w, 1, 2)); // [K, N, in]
+            if x_batch == 1 && members > 1 {
+                dx = B::float_sum_dim(dx, 0); // the shared batch collects every member's gradient
+            }
+            grads.register::<B>(node.id, dx);
+        }
+    }
+}
+
+impl<B: Backend + EnsembleOps, C: CheckpointStrategy> EnsembleOps for Autodiff<B, C> {
+    fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        let x_tracked = x.is_tracked();
+        let w_tracked = w.is_tracked();
+        let x_batch = x.primitive().shape()[0];
+        match EnsembleAffineBackward
+            .prepare::<C>([x.node(), w.node(), b.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                // x is only needed for w's gradient and w only for x's.
+                let x_state = w_tracked.then(|| prep.checkpoint(&x));
+                let w_state = x_tracked.then(|| prep.checkpoint(&w));
+                let out = B::ensemble_affine(x.into_primitive(), w.into_primitive(), b.into_primitive());
+                prep.finish((x_state, w_state, x_batch), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::ensemble_affine(
+                x.into_primitive(),
+                w.into_primitive(),
+                b.into_primitive(),
+            )),
+        }
+    }
+}
+
+/// Whether `device` runs [`ensemble_affine`] (Flex and NdArray, with or without autodiff);
+/// other backends (wgpu, cuda) compose burn's own matmul and add instead.
+pub fn has_fused_affine(device: &Device) -> bool {
+    matches!(
+        device.clone().inner().as_dispatch(),
+        DispatchDevice::Flex(_) | DispatchDevice::NdArray(_)
+    )
+}
+
+/// `x [Bx, N, in] @ w [K, in, out] + b [K, 1, out] -> [K, N, out]` as one backend operation
+/// with a one-node backward pass; on devices without the extension, burn's matmul and add.
+pub fn ensemble_affine(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
+    if !has_fused_affine(&x.device()) {
+        return x.matmul(w) + b;
+    }
+    Tensor::from_dispatch(<Dispatch as EnsembleOps>::ensemble_affine(
+        x.into_dispatch(),
+        w.into_dispatch(),
+        b.into_dispatch(),
+    ))
+}
+
+/// Rank-3 f32 batched matmul on Flex tensors of any strides, writing each output matrix once:
+/// onto its bias rows (the kernel accumulates) or, without bias, into uninitialised memory (the
+/// kernel does not read the destination). The kernel is MKL's sgemm where [`crate::blas`]
+/// found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
+fn flex_batched_matmul(
+    lhs: &FloatTensor<Flex>,
+    rhs: &FloatTensor<Flex>,
+    bias: Option<&FloatTensor<Flex>>,
+) -> Option<FloatTensor<Flex>> {
+    let (ls, rs) = (lhs.layout(), rhs.layout());
+    if lhs.dtype() != DType::F32
+        || rhs.dtype() != DType::F32
+        || ls.shape().num_dims() != 3
+        || rs.shape().num_dims() != 3
+    {
+        return None;
+    }
+    let [lb, m, k] = [ls.shape()[0], ls.shape()[1], ls.shape()[2]];
+    let [rb, k2, n] = [rs.shape()[0], rs.shape()[1], rs.shape()[2]];
+    let batch = lb.max(rb);
+    if k == 0 || k != k2 || (lb != batch && lb != 1) || (rb != batch && rb != 1) {
+        return None;
+    }
+    let bias = match bias {
+        Some(b) => {
+            let l = b.layout();
+            if b.dtype() != DType::F32 || l.shape().dims::<3>() != [batch, 1, n] {
+                return None;
+            }
+            Some((b.storage::<f32>(), l.strides().to_vec(), l.start_offset()))
+        }
+        None => None,
+    };
+    let (lst, rst) = (ls.strides(), rs.strides());
+    let lhs_data = lhs.storage::<f32>();
+    let rhs_data = rhs.storage::<f32>();
+    let len = batch * m * n;
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    if let Some((b, bst, b0)) = &bias {
+        for i in 0..batch {
+            let row: Vec<f32> = (0..n)
+                .map(|j| b[(*b0 as isize + i as isize * bst[0] + j as isize * bst[2]) as usize])
+                .collect();
+            for _ in 0..m {
+                out.extend_from_slice(&row);
+            }
+        }
+    }
+    let dst = out.as_mut_ptr();
+    let mkl = crate::blas::active();
+    let beta = if bias.is_some() { 1.0 } else { 0.0 };
+    for i in 0..batch {
+        let li = if lb == 1 { 0 } else { i as isize };
+        let ri = if rb == 1 { 0 } else { i as isize };
+        // SAFETY: the offsets stay inside each operand's storage (its layout's shape and
+        // strides describe in-bounds elements), the destination block [i] is inside `out`'s
+        // capacity and written by the kernel alone; without bias (beta 0, `read_dst` false)
+        // neither kernel reads the destination, it writes every element of the block.
+        unsafe {
+            let a = lhs_data.as_ptr().offset(ls.start_offset() as isize + li * lst[0]);
+            let b = rhs_data.as_ptr().offset(rs.start_offset() as isize + ri * rst[0]);
+            let c = dst.add(i * m * n);
+            let done = mkl.is_some_and(|mkl| mkl.sgemm([m, n, k], a, [lst[1], lst[2]], b, [rst[1], rst[2]], beta, c));
+            if !done {
+                gemm::gemm(
+                    m,
+                    n,
+                    k,
+                    c,
+                    1,
+                    n as isize,
+                    bias.is_some(),
+                    a,
+                    lst[2],
+                    lst[1],
+                    b,
+                    rst[2],
+                    rst[1],
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        }
+    }
+    // SAFETY: every one of the `len` elements was written above (by the bias fill or by gemm).
+    unsafe { out.set_len(len) };
+    Some(FloatTensor::<Flex>::from_data(TensorData::new(
+        out,
+        Shape::new([batch, m, n]),
+    )))
+}
