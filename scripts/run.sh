@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: bootstraps MuJoCo if needed, then runs bc3-bench (release build).
 #   scripts/run.sh                  BC3 (paper preset) on Hopper-v5 for a quick look (15k env
-#                                   steps, ~5 min on 2 cores), then its plot: results in runs/readme/
+#                                   steps, ~2.5 min on 2 cores), then its plot: results in runs/readme/
 #   scripts/run.sh <subcommand> ... any bc3-bench command, e.g. `train CONFIG`, `plot`, `bench env`
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -60,6 +60,7 @@ impl Mkl {
         // SAFETY: loading MKL runs its initialisers, which have no preconditions; the symbols
         // are looked up with the C signatures from MKL's `mkl_cblas.h` / `mkl_service.h`.
         unsafe {
+            let path = path.canonicalize().unwrap_or(path);
             let lib = libloading::Library::new(&path).map_err(|e| format!("{}: {e}", path.display()))?;
             let set_layer: libloading::Symbol<unsafe extern "C" fn(i32) -> i32> =
                 lib.get(b"MKL_Set_Threading_Layer\0").map_err(|e| e.to_string())?;
