@@ -128,6 +128,15 @@ impl CriticEnsembleConfig {
     }
 }
 
+/// `[B, N, obs] ++ [B, N, act] -> [B, N, obs + act]`, joined as rows of 2-D matrices: burn-ndarray
+/// concatenates a rank-3 last axis through a strided copy plus a relayout, ~3x the time of the
+/// 2-D join (measured at Humanoid widths); on flex both are one copy.
+fn cat_features(obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
+    let [b, n, od] = obs.dims();
+    let ad = act.dims()[2];
+    Tensor::cat(vec![obs.reshape([b * n, od]), act.reshape([b * n, ad])], 1).reshape([b, n, od + ad])
+}
+
 /// K Q-networks `Q_k(s, a)` as one stacked-weight module.
 #[derive(Module, Debug)]
 pub struct CriticEnsemble {
@@ -155,8 +164,7 @@ impl CriticEnsemble {
     /// (a) Per-member batches: member k evaluates `(obs[k], act[k])`.
     /// obs `[K, N, obs_dim]`, act `[K, N, act_dim]` -> `[K, N]`.
     pub fn forward(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<2> {
-        let x = Tensor::cat(vec![obs, act], 2);
-        self.tail(self.layers[0].forward(x))
+        self.tail(self.layers[0].forward(cat_features(obs, act)))
     }
 
     /// (b) One shared batch for all members.
@@ -171,7 +179,7 @@ impl CriticEnsemble {
     /// `[K, B, N]` (member, batch, sample).
     pub fn forward_all(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
         let [b, n, _] = obs.dims();
-        let x = Tensor::cat(vec![obs, act], 2);
+        let x = cat_features(obs, act);
         let d = x.dims()[2];
         let q = self.tail(self.layers[0].forward_shared(x.reshape([b * n, d])));
         q.reshape([self.members(), b, n])
