@@ -129,8 +129,8 @@ impl CriticEnsembleConfig {
 }
 
 /// `[B, N, obs] ++ [B, N, act] -> [B, N, obs + act]`, joined as rows of 2-D matrices: burn-ndarray
-/// concatenates a rank-3 last axis through a strided copy plus a relayout, ~3x the time of the
-/// 2-D join (measured at Humanoid widths); on flex both are one copy.
+/// concatenates a rank-3 last axis through a strided copy plus a relayout (~14% of the stacked
+/// critic's forward + backward at Humanoid width in perf); on flex both forms are one copy.
 fn cat_features(obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
     let [b, n, od] = obs.dims();
     let ad = act.dims()[2];

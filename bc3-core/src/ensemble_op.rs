@@ -176,11 +176,11 @@ fn flex_batched_matmul(
     let mut out: Vec<f32> = Vec::with_capacity(len);
     if let Some((b, bst, b0)) = &bias {
         for i in 0..batch {
-            let row: Vec<f32> = (0..n)
-                .map(|j| b[(*b0 as isize + i as isize * bst[0] + j as isize * bst[2]) as usize])
-                .collect();
-            for _ in 0..m {
-                out.extend_from_slice(&row);
+            // Member i's bias row, then m - 1 copies of it from inside the buffer.
+            let row = out.len();
+            out.extend((0..n).map(|j| b[(*b0 as isize + i as isize * bst[0] + j as isize * bst[2]) as usize]));
+            for _ in 1..m {
+                out.extend_from_within(row..row + n);
             }
         }
     }

@@ -42,19 +42,14 @@ impl Mlp {
         }
         let dims = x.dims();
         let rows = dims[..D - 1].iter().product();
-        let mut h = x.reshape([1, rows, dims[D - 1]]);
-        let last = self.layers.len() - 1;
-        for (i, layer) in self.layers.iter().enumerate() {
+        let h = self.through_layers(x.reshape([1, rows, dims[D - 1]]), |layer, h| {
             let [d_in, d_out] = layer.weight.dims();
             let bias = match &layer.bias {
                 Some(b) => b.val().reshape([1, 1, d_out]),
                 None => Tensor::zeros([1, 1, d_out], &h.device()),
             };
-            h = ensemble_affine(h, layer.weight.val().reshape([1, d_in, d_out]), bias);
-            if i < last {
-                h = self.activation.apply(h);
-            }
-        }
+            ensemble_affine(h, layer.weight.val().reshape([1, d_in, d_out]), bias)
+        });
         let mut out = dims;
         out[D - 1] = h.dims()[2];
         h.reshape(out)
@@ -62,14 +57,23 @@ impl Mlp {
 
     /// The same map through burn's own `Linear` layers: what devices without the fused
     /// operation run, and the plain-burn baseline of `bench ensemble`.
-    pub fn forward_linear<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
+    pub fn forward_linear<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        self.through_layers(x, |layer, h| layer.forward(h))
+    }
+
+    /// `affine` for each layer, the activation between layers (not after the last).
+    fn through_layers<const D: usize>(
+        &self,
+        mut h: Tensor<D>,
+        affine: impl Fn(&Linear, Tensor<D>) -> Tensor<D>,
+    ) -> Tensor<D> {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
+            h = affine(layer, h);
             if i < last {
-                x = self.activation.apply(x);
+                h = self.activation.apply(h);
             }
         }
-        x
+        h
     }
 }
