@@ -13,8 +13,8 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use bc3_core::seeding::{self, Stream};
 use bc3_core::{Env, EnvError, ReplayBuffer};
-use rand::SeedableRng;
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -69,37 +69,52 @@ pub struct PairValue {
     pub index: usize,
     /// The critic's aggregated estimate Q(s, a).
     pub estimate: f64,
-    /// Mean discounted return over the rollouts.
+    /// Mean plain discounted return `G = sum_t gamma^t r_t` over the rollouts (the paper's
+    /// Figure 1 "true value").
     pub true_mean: f64,
-    /// Std (ddof 0) of the discounted returns over the rollouts.
+    /// Std (ddof 0) of the plain returns over the rollouts.
     pub true_std: f64,
-    /// Mean entropy-augmented (soft) return, `r_0 + sum_{t>=1} gamma^t (r_t - alpha log pi(a_t|s_t))`.
+    /// Mean entropy-augmented (soft) return `G_soft = r_0 + sum_{t>=1} gamma^t (r_t - alpha
+    /// log pi(a_t|s_t))`: what a soft critic estimates (equal to `true_mean` when alpha = 0).
     pub soft_mean: f64,
+    /// Std (ddof 0) of the soft returns over the rollouts.
+    pub soft_std: f64,
 }
 
-/// What one measurement found.
+/// What one measurement found. "Plain" compares the estimate with the discounted return (the
+/// paper's Figure 1); "soft" with the entropy-augmented return the soft family's critics learn
+/// (the same numbers for the deterministic family, whose alpha is 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BiasReport {
     /// Pairs measured (M).
     pub pairs: usize,
     /// Rollouts per pair (R).
     pub rollouts: usize,
+    /// The temperature of the soft return (0 for the deterministic family).
+    pub alpha: f64,
     /// Mean critic estimate.
     pub estimate: f64,
-    /// Mean Monte-Carlo true value.
+    /// Mean plain Monte-Carlo return.
     pub true_value: f64,
     /// `estimate - true_value`.
     pub bias: f64,
-    /// Mean over pairs of REDQ's normalised bias `(Q - G) / max(|G|, 10)`.
-    pub normalized_bias_mean: f64,
-    /// Its std over pairs.
-    pub normalized_bias_std: f64,
-    /// Mean soft true value (equal to `true_value` for a deterministic agent).
+    /// Mean soft Monte-Carlo return.
     pub soft_true_value: f64,
     /// `estimate - soft_true_value`.
     pub soft_bias: f64,
+    /// REDQ's normalised bias as REDQ's code computes it, mean over pairs of
+    /// `(Q - G_soft) / max(|G_soft|, 10)` (G_soft = G for the deterministic family).
+    pub normalized_bias_mean: f64,
+    /// Its std (ddof 0) over pairs.
+    pub normalized_bias_std: f64,
+    /// The same normalisation against the plain return, `(Q - G) / max(|G|, 10)`.
+    pub plain_normalized_bias_mean: f64,
+    /// Its std (ddof 0) over pairs.
+    pub plain_normalized_bias_std: f64,
     /// Standard error of `true_value` over the M x R returns.
     pub true_value_sem: f64,
+    /// Standard error of `soft_true_value` over the M x R soft returns.
+    pub soft_true_value_sem: f64,
     /// Env steps simulated (a noise-free policy's R rollouts from one pair are identical, so
     /// only one is simulated).
     pub env_steps: u64,
@@ -186,7 +201,7 @@ fn start_lane(
         soft: s.reward,
         steps: 1,
         // Each rollout has its own noise stream: results do not depend on lanes or threads.
-        rng: ChaCha8Rng::seed_from_u64(seed ^ (job as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+        rng: seeding::rng(seed, Stream::BiasRollout, job as u64),
     })))
 }
 
@@ -305,7 +320,7 @@ pub fn measure_bias(
         return Err(BiasError::NoStates);
     }
     let started = Instant::now();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb1a5);
+    let mut rng = seeding::rng(seed, Stream::BiasPairs, 0);
     let pairs: Vec<usize> = if buffer.len() >= config.pairs {
         index::sample(&mut rng, buffer.len(), config.pairs).into_vec()
     } else {
@@ -375,6 +390,7 @@ pub fn measure_bias(
         &ret,
         &soft,
         config.rollouts,
+        alpha,
         env_steps,
         started,
     ))
@@ -389,12 +405,23 @@ fn std(v: &[f64]) -> f64 {
     (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
 
+/// REDQ's normalisation per pair, `(Q - G) / max(|G|, 10)`: (mean, std) over pairs.
+fn normalized_bias(pairs: &[PairValue], g: impl Fn(&PairValue) -> f64) -> (f64, f64) {
+    let v: Vec<f64> = pairs
+        .iter()
+        .map(|p| (p.estimate - g(p)) / g(p).abs().max(10.0))
+        .collect();
+    (mean(&v), std(&v))
+}
+
+#[allow(clippy::too_many_arguments)] // internal: the measurement's raw numbers, each named
 fn report(
     pairs: &[usize],
     estimates: &[f64],
     ret: &[f64],
     soft: &[f64],
     r: usize,
+    alpha: f64,
     env_steps: u64,
     started: Instant,
 ) -> BiasReport {
@@ -402,34 +429,38 @@ fn report(
         .iter()
         .enumerate()
         .map(|(p, &index)| {
-            let g = &ret[p * r..(p + 1) * r];
+            let (g, gs) = (&ret[p * r..(p + 1) * r], &soft[p * r..(p + 1) * r]);
             PairValue {
                 index,
                 estimate: estimates[p],
                 true_mean: mean(g),
                 true_std: std(g),
-                soft_mean: mean(&soft[p * r..(p + 1) * r]),
+                soft_mean: mean(gs),
+                soft_std: std(gs),
             }
         })
         .collect();
-    let normalized: Vec<f64> = per_pair
-        .iter()
-        .map(|p| (p.estimate - p.true_mean) / p.true_mean.abs().max(10.0))
-        .collect();
+    let (normalized_bias_mean, normalized_bias_std) = normalized_bias(&per_pair, |p| p.soft_mean);
+    let (plain_normalized_bias_mean, plain_normalized_bias_std) = normalized_bias(&per_pair, |p| p.true_mean);
     let estimate = mean(estimates);
     let true_value = mean(ret);
     let soft_true_value = mean(soft);
+    let sem = |v: &[f64]| std(v) / (v.len().max(1) as f64).sqrt();
     BiasReport {
         pairs: pairs.len(),
         rollouts: r,
+        alpha,
         estimate,
         true_value,
         bias: estimate - true_value,
-        normalized_bias_mean: mean(&normalized),
-        normalized_bias_std: std(&normalized),
         soft_true_value,
         soft_bias: estimate - soft_true_value,
-        true_value_sem: std(ret) / (ret.len().max(1) as f64).sqrt(),
+        normalized_bias_mean,
+        normalized_bias_std,
+        plain_normalized_bias_mean,
+        plain_normalized_bias_std,
+        true_value_sem: sem(ret),
+        soft_true_value_sem: sem(soft),
         env_steps,
         seconds: started.elapsed().as_secs_f64(),
         per_pair,

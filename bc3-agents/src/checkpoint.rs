@@ -1,7 +1,7 @@
 //! Full resume state, written atomically: networks, targets, optimiser moments, temperature,
 //! replay buffer, every RNG stream, counters, the env's simulator state and the config.
 //!
-//! File layout: `BC3CKPT1` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
+//! File layout: `BC3CKPT2` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
 //! then the bincode payload. A truncated or corrupted file is refused before anything loads.
 
 use std::collections::BTreeMap;
@@ -21,7 +21,10 @@ use serde::{Deserialize, Serialize};
 use crate::config::AgentConfig;
 use crate::trainer::TrainerConfig;
 
-const MAGIC: &[u8; 8] = b"BC3CKPT1";
+const MAGIC: &[u8; 8] = b"BC3CKPT2";
+/// The format before every stream was derived through `bc3_core::seeding`: refused, because
+/// its saved RNG states and the new reset seeds would mix two seeding schemes in one run.
+const MAGIC_V1: &[u8; 8] = b"BC3CKPT1";
 
 /// Why a checkpoint could not be written or used.
 #[derive(Debug, thiserror::Error)]
@@ -176,7 +179,7 @@ pub fn load_optimizer(
 pub struct LoopState {
     /// Env steps done.
     pub step: u64,
-    /// Training episodes started (the next reset is seeded `seed + episodes`).
+    /// Training episodes started (the next reset is stream `(seed, TrainReset, episodes)`).
     pub episodes: u64,
     /// Return of the running episode so far.
     pub episode_return: f64,
@@ -247,6 +250,14 @@ impl Checkpoint {
             path: path.to_owned(),
             reason,
         };
+        if bytes.len() >= 8 && &bytes[..8] == MAGIC_V1 {
+            return Err(CheckpointError::Incompatible(format!(
+                "{} was written by an earlier bc3 (checkpoint format 1, before independent seed streams); \
+                 its run cannot continue with this version's seeding: start the run again, or finish it \
+                 with the bc3 version that wrote it",
+                path.display()
+            )));
+        }
         if bytes.len() < 20 || &bytes[..8] != MAGIC {
             return Err(corrupt("no bc3 checkpoint header".into()));
         }

@@ -31,6 +31,19 @@ pub enum Temperature {
     },
 }
 
+/// Which observations the actor step trains on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorBatch {
+    /// The rows the critics were just regressed on (SAC's softlearning, SB3, CleanRL and the
+    /// TD3 authors' code). With independent (bagged) batches: member 0's N rows. The K
+    /// batches are i.i.d., so any member's rows are an unbiased mini-batch, and N rows keep the
+    /// actor step the size of SAC's, so that a BC3-vs-SAC comparison changes only the critics.
+    Critic,
+    /// A fresh mini-batch of N rows drawn for the actor step alone.
+    Fresh,
+}
+
 /// Everything that distinguishes one off-policy agent from another.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -73,6 +86,8 @@ pub struct AgentConfig {
     pub target_noise_clip: f64,
     /// Std of the exploration noise, in units of the action half-range (TD3/DDPG: 0.1).
     pub exploration_noise: f64,
+    /// Which rows the actor step uses (every preset: `critic`, as its authors' code does).
+    pub actor_batch: ActorBatch,
 }
 
 impl AgentConfig {
@@ -102,12 +117,15 @@ impl AgentConfig {
             target_noise: 0.0,
             target_noise_clip: 0.0,
             exploration_noise: 0.0,
+            actor_batch: ActorBatch::Critic,
         }
     }
 
     /// BC3 as the paper's Table 1: K = 5, one mini-batch per critic, mean target over all K
     /// target critics, actor maximises the mean, Adam 1e-4, fixed alpha 0.02. (The paper's text
-    /// says alpha = 0.2; [`AgentConfig::bc3_text_alpha`] is that variant.)
+    /// says alpha = 0.2; [`AgentConfig::bc3_text_alpha`] is that variant.) The paper does not
+    /// say which batch its actor step uses; BC3 is built on SAC's code, which reuses the critic
+    /// batch, so the actor trains on member 0's rows ([`ActorBatch::Critic`]).
     pub fn bc3() -> Self {
         Self {
             name: "bc3".into(),

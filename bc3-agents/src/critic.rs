@@ -50,6 +50,15 @@ pub fn critic_values(critic: &CriticEnsemble, batch: &Batch) -> Tensor<2> {
     }
 }
 
+/// The observations the actor trains on when it reuses the critic batch, `[N, obs_dim]`: the
+/// shared batch, or member 0's rows of independent batches (see [`crate::ActorBatch::Critic`]).
+pub fn critic_batch_obs(batch: &Batch) -> Tensor<2> {
+    match batch.mode {
+        BaggingMode::Independent => batch.obs.clone().narrow(0, 0, batch.batch),
+        BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
+    }
+}
+
 /// `sum_k 0.5 * mean_n (Q_k - y)^2` (SB3/CleanRL's loss summed over critics), bootstrap
 /// weights applied; `y` is `[B]` and treated as a constant.
 pub fn critic_loss(q: Tensor<2>, y: Tensor<1>, batch: &Batch) -> Tensor<1> {

@@ -1,17 +1,20 @@
 //! The critic side both families share: the online ensemble, its target copy, its optimiser,
 //! the two aggregation rules and the sampling/noise streams, with the update steps on them.
 
-use bc3_core::{Aggregate, AggregateCtx, Batch, CriticEnsemble, CriticEnsembleConfig, soft_update};
+use bc3_core::seeding::{self, Stream};
+use bc3_core::{
+    Aggregate, AggregateCtx, BaggingMode, Batch, CriticEnsemble, CriticEnsembleConfig, ReplayBuffer,
+    SquashedGaussianActor, soft_update,
+};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::agent::{rows, to_f64};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
-use crate::config::AgentConfig;
-use crate::critic::{critic_loss, critic_values, scalar, target_values};
+use crate::config::{ActorBatch, AgentConfig};
+use crate::critic::{critic_batch_obs, critic_loss, critic_values, scalar, target_values};
 
 /// Adam with torch's epsilon (burn's default is 1e-5).
 pub(crate) fn adam() -> ModuleOptimizer {
@@ -32,21 +35,24 @@ pub struct Critics {
     pub sample_rng: ChaCha8Rng,
     /// Stream of policy and smoothing noise.
     pub noise_rng: ChaCha8Rng,
+    /// The run seed (the value estimates' own aggregation stream derives from it).
+    seed: u64,
 }
 
 impl Critics {
-    /// Builds the ensemble from `init_rng`; the other streams derive from `seed`.
-    #[allow(clippy::too_many_arguments)] // one call site per family, every argument named there
+    /// Builds the ensemble, member k from stream `(seed, CriticInit, k)`; the sampling, noise
+    /// and aggregation streams derive from `seed` too (see [`bc3_core::seeding`]).
     pub fn new(
         config: &AgentConfig,
-        obs_dim: usize,
-        act_dim: usize,
+        (obs_dim, act_dim): (usize, usize),
         seed: u64,
-        init_rng: &mut ChaCha8Rng,
         device: &Device,
         target_rule: Box<dyn Aggregate>,
         actor_rule: Box<dyn Aggregate>,
     ) -> Self {
+        let mut member_rngs: Vec<ChaCha8Rng> = (0..config.members as u64)
+            .map(|k| seeding::rng(seed, Stream::CriticInit, k))
+            .collect();
         let online = CriticEnsembleConfig {
             members: config.members,
             obs_dim,
@@ -54,16 +60,17 @@ impl Critics {
             hidden: config.hidden.clone(),
             activation: config.activation,
         }
-        .init(init_rng, device);
+        .init_per_member(&mut member_rngs, device);
         Self {
             target: online.valid(),
             online,
             opt: adam(),
             target_rule,
             actor_rule,
-            agg_ctx: AggregateCtx::new(seed ^ 0xa99),
-            sample_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5a3),
-            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x701),
+            agg_ctx: AggregateCtx::new(seeding::derive(seed, Stream::Aggregate, 0)),
+            sample_rng: seeding::rng(seed, Stream::ReplaySampling, 0),
+            noise_rng: seeding::rng(seed, Stream::PolicyNoise, 0),
+            seed,
         }
     }
 
@@ -76,6 +83,23 @@ impl Critics {
             batch,
             next_actions,
         )
+    }
+
+    /// The soft Bellman target of every row of `batch` (paper eq. 16), `[B]`, no autodiff:
+    /// `y = r + gamma (1 - terminated) (rule_i Qbar_i(s', a') - alpha log pi(a' | s'))` with
+    /// `a' ~ pi(s')` reparameterised by `eps` `[B, act_dim]`; for independent batches the rule
+    /// runs over ALL K target critics at each member's `(s'_kj, a'_kj)` (see [`target_values`]).
+    pub fn soft_target(
+        &mut self,
+        actor: &SquashedGaussianActor,
+        batch: &Batch,
+        eps: Tensor<2>,
+        alpha: f64,
+        gamma: f64,
+    ) -> Tensor<1> {
+        let next = actor.sample(batch.next_obs.clone().without_autodiff(), eps);
+        let soft_q_next = self.target_values(batch, next.action) - next.log_prob * alpha;
+        batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma
     }
 
     /// One Adam step of every member towards `y`; returns (loss per member, mean estimate).
@@ -102,8 +126,21 @@ impl Critics {
             .online
             .valid()
             .forward_shared(rows(obs, n, device), rows(actions, n, device));
-        let mut ctx = AggregateCtx::new(0xe57);
+        let mut ctx = AggregateCtx::new(seeding::derive(self.seed, Stream::Aggregate, 1));
         to_f64(self.target_rule.aggregate(q, &mut ctx))
+    }
+
+    /// The actor step's observations `[N, obs_dim]`: the critic batch's rows, or a fresh draw
+    /// from the sampling stream (see [`ActorBatch`]).
+    pub fn actor_obs(&mut self, which: ActorBatch, batch: &Batch, buffer: &ReplayBuffer, device: &Device) -> Tensor<2> {
+        match which {
+            ActorBatch::Critic => critic_batch_obs(batch),
+            ActorBatch::Fresh => {
+                buffer
+                    .sample(BaggingMode::Shared, 1, batch.batch, &mut self.sample_rng, device)
+                    .obs
+            }
+        }
     }
 
     /// `target <- (1 - tau) target + tau online`.

@@ -6,12 +6,11 @@
 //! 2. every `policy_delay` updates: actor maximises `agg_k Q_k(s, mu(s))` (TD3: Q_1), then
 //!    Polyak for actor and critic targets.
 
-use bc3_core::{Aggregate, BaggingMode, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
+use bc3_core::seeding::{self, Stream};
+use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::agent::{Agent, UpdateMetrics, obs_row, rows};
 use crate::bias::BatchPolicy;
@@ -47,7 +46,7 @@ impl DeterministicActorCritic {
         target_rule: Box<dyn Aggregate>,
         actor_rule: Box<dyn Aggregate>,
     ) -> Self {
-        let mut init_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1217);
+        let mut init_rng = seeding::rng(seed, Stream::ActorInit, 0);
         let act_dim = action_space.dim();
         let actor = DeterministicActor::new(
             obs_dim,
@@ -58,16 +57,7 @@ impl DeterministicActorCritic {
             &mut init_rng,
             device,
         );
-        let critics = Critics::new(
-            &config,
-            obs_dim,
-            act_dim,
-            seed,
-            &mut init_rng,
-            device,
-            target_rule,
-            actor_rule,
-        );
+        let critics = Critics::new(&config, (obs_dim, act_dim), seed, device, target_rule, actor_rule);
         Self {
             actor_target: actor.valid(),
             actor_eval: actor.valid(),
@@ -138,10 +128,7 @@ impl Agent for DeterministicActorCritic {
         // 2. Delayed actor and target updates.
         let mut actor_loss_value = None;
         if self.updates.is_multiple_of(c.policy_delay as u64) {
-            let obs = match batch.mode {
-                BaggingMode::Independent => batch.obs.clone().narrow(0, 0, n),
-                BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
-            };
+            let obs = self.critics.actor_obs(c.actor_batch, &batch, buffer, &self.device);
             let actor_loss = self
                 .critics
                 .actor_value(obs.clone(), self.actor.forward(obs))

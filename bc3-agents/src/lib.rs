@@ -24,7 +24,7 @@ pub use agent::{Agent, UpdateMetrics};
 pub use bias::{BatchPolicy, BiasConfig, BiasError, BiasReport, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
-pub use config::{ActorKind, AgentConfig, Temperature};
+pub use config::{ActorBatch, ActorKind, AgentConfig, Temperature};
 pub use deterministic::DeterministicActorCritic;
 pub use events::{Event, EventSink, MemorySink, Rollout};
 pub use run_config::RunConfig;

@@ -3,16 +3,15 @@
 //! One update, top to bottom (CleanRL's `sac_continuous_action.py` order):
 //! 1. critics: K mini-batches (bagging mode), `a' ~ pi(s')`, target `y = r + gamma (1 - d)
 //!    (agg_k Q'_k(s', a') - alpha log pi(a'|s'))` without autodiff, regress every member;
-//! 2. actor, on one fresh mini-batch: minimise `alpha log pi(a|s) - agg_k Q_k(s, a)`;
+//! 2. actor, on the critic batch (or a fresh one, `actor_batch`): minimise `alpha log pi(a|s) - agg_k Q_k(s, a)`;
 //! 3. temperature (if learned): `-log_alpha (log pi + target_entropy)`;
 //! 4. targets: Polyak towards the critics.
 
-use bc3_core::{Aggregate, BaggingMode, BoxSpace, CriticEnsemble, ReplayBuffer, SquashedGaussianActor};
+use bc3_core::seeding::{self, Stream};
+use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, ReplayBuffer, SquashedGaussianActor};
 use burn::module::{Module, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::agent::{Agent, UpdateMetrics, obs_row, rows, to_f64};
 use crate::bias::BatchPolicy;
@@ -58,7 +57,7 @@ impl SoftActorCritic {
         target_rule: Box<dyn Aggregate>,
         actor_rule: Box<dyn Aggregate>,
     ) -> Self {
-        let mut init_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1217);
+        let mut init_rng = seeding::rng(seed, Stream::ActorInit, 0);
         let act_dim = action_space.dim();
         let actor = SquashedGaussianActor::new(
             obs_dim,
@@ -69,16 +68,7 @@ impl SoftActorCritic {
             &mut init_rng,
             device,
         );
-        let critics = Critics::new(
-            &config,
-            obs_dim,
-            act_dim,
-            seed,
-            &mut init_rng,
-            device,
-            target_rule,
-            actor_rule,
-        );
+        let critics = Critics::new(&config, (obs_dim, act_dim), seed, device, target_rule, actor_rule);
         let (initial_alpha, target_entropy, learned) = match config.temperature {
             Temperature::Fixed { alpha } => (alpha, 0.0, false),
             Temperature::Learned {
@@ -149,16 +139,12 @@ impl Agent for SoftActorCritic {
         let batch = buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device);
         let rows = batch.obs.dims()[0];
         let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, 1.0, &inner);
-        let next = self.actor_eval.sample(batch.next_obs.clone().without_autodiff(), eps);
-        let soft_q_next = self.critics.target_values(&batch, next.action) - next.log_prob * alpha;
-        let y =
-            batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma;
+        let y = self.critics.soft_target(&self.actor_eval, &batch, eps, alpha, gamma);
         let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
 
-        // 2. Actor on one fresh mini-batch; the critics are frozen (no weight gradients).
-        let obs = buffer
-            .sample(BaggingMode::Shared, 1, n, &mut self.critics.sample_rng, &self.device)
-            .obs;
+        // 2. Actor on the critic batch's rows or a fresh one (`actor_batch`); the critics are
+        //    frozen (no weight gradients).
+        let obs = self.critics.actor_obs(c.actor_batch, &batch, buffer, &self.device);
         let eps = normal(&mut self.critics.noise_rng, n, self.act_dim, 1.0, &self.device);
         let pi = self.actor.sample(obs.clone(), eps);
         let v = self.critics.actor_value(obs, pi.action);

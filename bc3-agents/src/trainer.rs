@@ -4,9 +4,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+use bc3_core::seeding::{self, Stream};
 use bc3_core::{Env, EnvError, ReplayBuffer, Transition};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
@@ -135,6 +135,8 @@ pub struct TrainSummary {
 }
 
 /// Runs `agent` deterministically on `eval_env` for `episodes` episodes: (mean, std, returns).
+/// Episode e starts from stream `(seed, EvalEpisode, e)`: the same start states at every
+/// evaluation of one run, different ones for another run seed.
 pub fn evaluate(
     agent: &mut dyn Agent,
     eval_env: &mut dyn Env,
@@ -143,7 +145,7 @@ pub fn evaluate(
 ) -> Result<(f64, f64, Vec<f64>), EnvError> {
     let mut returns = Vec::with_capacity(episodes);
     for e in 0..episodes {
-        let mut obs = eval_env.reset(Some(seed.wrapping_add(e as u64)));
+        let mut obs = eval_env.reset(Some(seeding::derive(seed, Stream::EvalEpisode, e as u64)));
         let mut ret = 0.0;
         loop {
             let a = agent.act(&obs, false);
@@ -202,7 +204,7 @@ pub struct Trainer<'a> {
 }
 
 impl<'a> Trainer<'a> {
-    /// A fresh run: empty buffer, first reset seeded with `config.seed`.
+    /// A fresh run: empty buffer, first reset from stream `(seed, TrainReset, 0)`.
     pub fn new(
         config: TrainerConfig,
         agent: &'a mut dyn Agent,
@@ -215,7 +217,7 @@ impl<'a> Trainer<'a> {
             env.action_space().dim(),
             config.keep_states || config.bias_every > 0,
         );
-        let obs = env.reset(Some(config.seed));
+        let obs = env.reset(Some(seeding::derive(config.seed, Stream::TrainReset, 0)));
         let state = LoopState {
             step: 0,
             episodes: 1,
@@ -223,7 +225,7 @@ impl<'a> Trainer<'a> {
             episode_len: 0,
             obs,
             env: env.snapshot(),
-            warmup_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x3a1),
+            warmup_rng: seeding::rng(config.seed, Stream::Warmup, 0),
             evaluations: Vec::new(),
         };
         Self {
@@ -295,7 +297,7 @@ impl<'a> Trainer<'a> {
             &self.buffer,
             factory,
             &self.config.bias,
-            self.config.seed ^ step.wrapping_mul(0x2545_f491_4f6c_dd1d),
+            seeding::derive(self.config.seed, Stream::Bias, step),
         )
         .map_err(|source| TrainError::Bias { step, source })
     }
@@ -361,7 +363,6 @@ impl<'a> Trainer<'a> {
     pub fn run_until(&mut self, until: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
         let until = until.min(self.config.total_steps);
         let space = self.env.action_space().clone();
-        let eval_seed = self.config.seed.wrapping_add(1 << 32);
         while self.state.step < until {
             let step = self.state.step;
             let action: Vec<f32> = if step < self.config.learning_starts {
@@ -400,9 +401,10 @@ impl<'a> Trainer<'a> {
                     len: self.state.episode_len,
                 });
                 (self.state.episode_return, self.state.episode_len) = (0.0, 0);
-                // Every reset is seeded from the run seed and the episode index, so a resumed run
-                // needs no hidden env RNG state.
-                self.state.obs = self.env.reset(Some(self.config.seed.wrapping_add(self.state.episodes)));
+                // Every reset is its own stream (run seed, episode index), so a resumed run needs
+                // no hidden env RNG state and no two runs share a start state.
+                let reset = seeding::derive(self.config.seed, Stream::TrainReset, self.state.episodes);
+                self.state.obs = self.env.reset(Some(reset));
                 self.state.episodes += 1;
             } else {
                 self.state.obs = s.obs;
@@ -429,8 +431,9 @@ impl<'a> Trainer<'a> {
             }
 
             if self.config.eval_every > 0 && step.is_multiple_of(self.config.eval_every) {
-                let (mean, std, returns) = evaluate(self.agent, self.eval_env, self.config.eval_episodes, eval_seed)
-                    .map_err(|source| TrainError::Env { step, source })?;
+                let (mean, std, returns) =
+                    evaluate(self.agent, self.eval_env, self.config.eval_episodes, self.config.seed)
+                        .map_err(|source| TrainError::Env { step, source })?;
                 self.state.evaluations.push((step, mean));
                 sink.emit(&Event::Evaluation {
                     step,
@@ -446,8 +449,12 @@ impl<'a> Trainer<'a> {
                 self.clock = (Instant::now(), step);
             }
             if self.config.video_every > 0 && step.is_multiple_of(self.config.video_every) {
-                let rollout = record_rollout(self.agent, self.eval_env, eval_seed.wrapping_add(0x71de0))
-                    .map_err(|source| TrainError::Env { step, source })?;
+                let rollout = record_rollout(
+                    self.agent,
+                    self.eval_env,
+                    seeding::derive(self.config.seed, Stream::Video, 0),
+                )
+                .map_err(|source| TrainError::Env { step, source })?;
                 sink.emit(&Event::Rollout { step, rollout });
             }
             if self.config.bias_every > 0 && step.is_multiple_of(self.config.bias_every) {

@@ -72,19 +72,23 @@ pub fn run(args: &BiasArgs) -> Result<()> {
     let r = measure_agent_bias(agent.as_ref(), &checkpoint.buffer, &factory, &config, args.seed)
         .with_context(|| format!("measuring the bias of {}", path.display()))?;
     println!(
-        "{} on {} at step {step}: estimate {:.2}, true value {:.2} (+- {:.2} s.e.), bias {:+.2}, \
-         normalised bias {:+.3} +- {:.3}; soft true value {:.2} (bias {:+.2}); {} pairs x {} rollouts, \
-         {} env steps in {:.1} s",
+        "{} on {} at step {step}: estimate {:.2}; plain return {:.2} (+- {:.2} s.e.), bias {:+.2}; \
+         soft return (alpha {}) {:.2} (+- {:.2} s.e.), bias {:+.2}; REDQ normalised bias {:+.3} +- {:.3} \
+         (plain: {:+.3} +- {:.3}); {} pairs x {} rollouts, {} env steps in {:.1} s",
         run.agent.name,
         run.env,
         r.estimate,
         r.true_value,
         r.true_value_sem,
         r.bias,
+        r.alpha,
+        r.soft_true_value,
+        r.soft_true_value_sem,
+        r.soft_bias,
         r.normalized_bias_mean,
         r.normalized_bias_std,
-        r.soft_true_value,
-        r.soft_bias,
+        r.plain_normalized_bias_mean,
+        r.plain_normalized_bias_std,
         r.pairs,
         r.rollouts,
         r.env_steps,

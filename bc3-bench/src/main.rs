@@ -1,4 +1,4 @@
-//! `bc3-bench`: the command users run: `train`, `eval`, `bias`, `sweep`, `plot`, `demo`,
+//! `bc3-bench`: the command users run: `train`, `eval`, `bias`, `sweep`, `plot`, `report`, `demo`,
 //! `replay`, and the speed benchmarks `bench env | ensemble | update`.
 
 mod bench_ensemble;
@@ -9,6 +9,7 @@ mod demo;
 mod eval;
 mod plot;
 mod replay;
+mod report;
 mod results;
 mod sinks;
 mod sweep;
@@ -44,6 +45,8 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Learning curves (mean +- std over seeds) and a results table from run directories.
     Plot(plot::PlotArgs),
+    /// The results page (docs/results.md and its figures) from the committed results/ runs.
+    Report(report::ReportArgs),
     /// Runs episodes of an environment with uniformly random actions and prints their returns.
     Demo(demo::DemoArgs),
     /// Replays actions from a given state and writes what each step returned.
@@ -60,6 +63,10 @@ enum Command {
         /// Output `{"steps": [{"obs", "reward", "terminated", "truncated", "info"}, ...]}`.
         #[arg(long)]
         out: PathBuf,
+        /// Precision the actions are applied at: float32 (Gymnasium's action-space dtype) or
+        /// float64 (a trajectory recorded with float64 arrays replays bit-identically).
+        #[arg(long, value_enum, default_value = "float32")]
+        dtype: replay::Dtype,
     },
     /// Speed benchmarks.
     Bench {
@@ -87,13 +94,15 @@ fn main() -> Result<()> {
         Command::Bias(args) => bias_cmd::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::Report(args) => report::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Replay {
             env,
             state,
             actions,
             out,
-        } => replay::run(&env, &state, &actions, &out),
+            dtype,
+        } => replay::run(&env, &state, &actions, &out, dtype),
         Command::Bench {
             what: BenchCommand::Env(args),
         } => bench_env::run(&args),

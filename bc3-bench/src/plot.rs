@@ -1,7 +1,8 @@
 //! `plot RUN_DIR... --out FILE`: learning curves averaged over seeds (mean +- 1 std shading), one
 //! panel per task and one colour per algorithm, as the paper's Figures 2-5, in PNG and SVG; a
 //! Markdown table of final and max-of-mean returns; and, for runs that measured it, the
-//! Figure-1-style bias plot (estimated vs true value over training, one panel per algorithm).
+//! Figure-1-style bias plot (estimated vs true value over training, one panel per algorithm,
+//! mean with a 95% confidence band over seeds; plain and, for soft agents, soft returns).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -13,7 +14,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::replay::write_atomic;
-use crate::results::{RunResults, algo_order, env_order, find_runs, mean_std_over_seeds};
+use crate::results::{RunResults, algo_order, env_order, find_runs, mean_ci95_over_seeds, mean_std_over_seeds};
 
 /// Arguments of `plot`.
 #[derive(Debug, Args)]
@@ -22,7 +23,8 @@ pub struct PlotArgs {
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Output path without extension (an extension is dropped): writes FILE.png, FILE.svg, FILE.md
-    /// and, if runs have bias.csv, FILE-bias.png / FILE-bias.svg.
+    /// and, if runs have bias.csv, FILE-bias.png / FILE-bias.svg (and FILE-bias-soft.* for
+    /// agents with an entropy temperature).
     #[arg(long)]
     out: PathBuf,
     /// Figure title.
@@ -298,14 +300,20 @@ pub fn markdown_table(groups: &BTreeMap<(String, String), Vec<&RunResults>>) -> 
 /// Runs the command.
 pub fn run(args: &PlotArgs) -> Result<()> {
     let runs = find_runs(&args.runs)?;
+    plot_runs(&runs, &args.out, args.title.as_deref())
+}
+
+/// Every figure and the table of `runs` at `out` (extension dropped): `OUT.{png,svg,md}`, and
+/// `OUT-bias*.{png,svg}` for runs with bias measurements.
+pub fn plot_runs(runs: &[RunResults], out: &Path, title: Option<&str>) -> Result<()> {
     register_font()?;
-    let stem = args.out.with_extension("");
+    let stem = out.with_extension("");
     if let Some(dir) = stem.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let (scale, x_desc) = x_scale(&runs);
+    let (scale, x_desc) = x_scale(runs);
     let mut groups: BTreeMap<(String, String), Vec<&RunResults>> = BTreeMap::new();
-    for r in &runs {
+    for r in runs {
         groups.entry((r.env.clone(), r.algo.clone())).or_default().push(r);
     }
     let mut algos: Vec<String> = groups.keys().map(|k| k.1.clone()).collect();
@@ -341,64 +349,94 @@ pub fn run(args: &PlotArgs) -> Result<()> {
             }
         })
         .collect();
-    let title = args
-        .title
-        .clone()
-        .unwrap_or_else(|| "Evaluation return (mean ± 1 std over seeds)".into());
-    write_figure(&stem, &title, &panels, x_desc, "average return", false)?;
+    let title = title.unwrap_or("Evaluation return (mean ± 1 std over seeds)");
+    write_figure(&stem, title, &panels, x_desc, "average return", false)?;
     let md_path = stem.with_extension("md");
     write_atomic(&md_path, markdown_table(&groups).as_bytes())?;
     println!("wrote {}", md_path.display());
 
-    // Figure 1: estimated vs true value, one panel per algorithm (and task), shared axes.
+    // Figure 1: estimated vs true value, one panel per algorithm (and task), shared axes; the
+    // plain return (the paper's) and, when a run has alpha > 0, the soft return as well.
     let with_bias: Vec<&RunResults> = runs.iter().filter(|r| !r.bias.is_empty()).collect();
     if !with_bias.is_empty() {
-        let mut bias_groups: BTreeMap<(usize, String, String), Vec<&RunResults>> = BTreeMap::new();
-        for r in with_bias {
-            bias_groups
-                .entry((algo_order(&r.algo).0, r.algo.clone(), r.env.clone()))
-                .or_default()
-                .push(r);
+        let soft = with_bias.iter().any(|r| r.bias.iter().any(|b| b.alpha > 0.0));
+        write_bias_figure(&with_bias, &stem, scale, x_desc, false)?;
+        if soft {
+            write_bias_figure(&with_bias, &stem, scale, x_desc, true)?;
         }
-        let panels: Vec<Panel> = bias_groups
-            .iter()
-            .map(|((_, algo, env), rs)| {
-                let curve = |f: fn(&crate::results::BiasRow) -> f64| -> Vec<(f64, f64, f64)> {
-                    let curves: Vec<Vec<(u64, f64)>> = rs
-                        .iter()
-                        .map(|r| r.bias.iter().map(|b| (b.step, f(b))).collect())
-                        .collect();
-                    mean_std_over_seeds(&curves)
-                        .into_iter()
-                        .map(|(s, m, sd)| (s as f64 * scale, m, sd))
-                        .collect()
-                };
-                Panel {
-                    title: format!("{algo} on {env} (n={})", rs.len()),
-                    series: vec![
-                        Series {
-                            label: "critic estimate".into(),
-                            colour: 0,
-                            points: curve(|b| b.estimate),
-                        },
-                        Series {
-                            label: "true value (Monte Carlo)".into(),
-                            colour: 1,
-                            points: curve(|b| b.true_value),
-                        },
-                    ],
-                }
-            })
-            .collect();
-        let bias_stem = PathBuf::from(format!("{}-bias", stem.display()));
-        write_figure(
-            &bias_stem,
-            "Estimated vs true Q value of sampled state-action pairs",
-            &panels,
-            x_desc,
-            "Q value (discounted return)",
-            true,
-        )?;
     }
     Ok(())
+}
+
+/// `STEM-bias.{png,svg}` (critic estimate vs plain discounted return) or, with `soft`,
+/// `STEM-bias-soft.{png,svg}` (vs the entropy-augmented return a soft critic estimates): mean
+/// over seeds with a 95% confidence band (Student's t over seeds).
+fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str, soft: bool) -> Result<()> {
+    let mut bias_groups: BTreeMap<(usize, String, String), Vec<&RunResults>> = BTreeMap::new();
+    for r in runs {
+        bias_groups
+            .entry((algo_order(&r.algo).0, r.algo.clone(), r.env.clone()))
+            .or_default()
+            .push(r);
+    }
+    let panels: Vec<Panel> = bias_groups
+        .iter()
+        .map(|((_, algo, env), rs)| {
+            let curve = |f: &dyn Fn(&crate::results::BiasRow) -> f64| -> Vec<(f64, f64, f64)> {
+                let curves: Vec<Vec<(u64, f64)>> = rs
+                    .iter()
+                    .map(|r| r.bias.iter().map(|b| (b.step, f(b))).collect())
+                    .collect();
+                mean_ci95_over_seeds(&curves)
+                    .into_iter()
+                    .map(|(s, m, half)| (s as f64 * scale, m, half))
+                    .collect()
+            };
+            let truth = if soft {
+                Series {
+                    label: "true value (soft Monte-Carlo return)".into(),
+                    colour: 1,
+                    points: curve(&|b| b.soft_true_value),
+                }
+            } else {
+                Series {
+                    label: "true value (Monte-Carlo return)".into(),
+                    colour: 1,
+                    points: curve(&|b| b.true_value),
+                }
+            };
+            Panel {
+                title: format!("{algo} on {env} (n={})", rs.len()),
+                series: vec![
+                    Series {
+                        label: "critic estimate".into(),
+                        colour: 0,
+                        points: curve(&|b| b.estimate),
+                    },
+                    truth,
+                ],
+            }
+        })
+        .collect();
+    let (suffix, title, y_desc) = if soft {
+        (
+            "-bias-soft",
+            "Estimated vs true soft Q value (mean, 95% CI over seeds)",
+            "Q value (entropy-augmented return)",
+        )
+    } else {
+        (
+            "-bias",
+            "Estimated vs true Q value of sampled state-action pairs (mean, 95% CI over seeds)",
+            "Q value (discounted return)",
+        )
+    };
+    write_figure(
+        &PathBuf::from(format!("{}{suffix}", stem.display())),
+        title,
+        &panels,
+        x_desc,
+        y_desc,
+        true,
+    )
 }

@@ -62,10 +62,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
+/// The precision actions are applied at (Gymnasium computes in the action array's dtype).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Dtype {
+    /// Each value rounded to float32 (what `np.asarray(a, dtype=np.float32)` gives), the dtype
+    /// of Gymnasium's action spaces.
+    Float32,
+    /// Each value as written: a float64 action reaches MuJoCo's `ctrl` unrounded and the control
+    /// cost is computed in float64, as Gymnasium does for a float64 array.
+    Float64,
+}
+
 /// Runs the replay.
-pub fn run(env_id: &str, state: &Path, actions: &Path, out: &Path) -> Result<()> {
+pub fn run(env_id: &str, state: &Path, actions: &Path, out: &Path, dtype: Dtype) -> Result<()> {
     let state: StateFile = read_json(state, "state")?;
-    let actions: Vec<Vec<f32>> = read_json(actions, "actions")?;
+    // serde_json reads decimal numbers to the nearest f64 exactly (feature float_roundtrip).
+    let actions: Vec<Vec<f64>> = read_json(actions, "actions")?;
     let mut env = make(env_id, &EnvOptions::default())?;
     let act_dim = env.action_space().dim();
     if let Some((i, a)) = actions.iter().enumerate().find(|(_, a)| a.len() != act_dim) {
@@ -76,7 +88,10 @@ pub fn run(env_id: &str, state: &Path, actions: &Path, out: &Path) -> Result<()>
         .context("setting the state from the state file")?;
     let mut steps = Vec::with_capacity(actions.len());
     for a in &actions {
-        let s = env.step(a)?;
+        let s = match dtype {
+            Dtype::Float32 => env.step(&a.iter().map(|v| *v as f32).collect::<Vec<f32>>())?,
+            Dtype::Float64 => env.step_f64(a)?,
+        };
         let done = s.done();
         steps.push(StepRecord {
             obs: s.obs,

@@ -14,26 +14,15 @@ pub struct RunResults {
     pub algo: String,
     /// Env id.
     pub env: String,
+    /// Run seed (`trainer.seed`).
+    pub seed: u64,
     /// `(env step, mean evaluation return)`, in step order.
     pub eval: Vec<(u64, f64)>,
     /// Rows of `bias.csv` (empty when the run measured no bias).
     pub bias: Vec<BiasRow>,
 }
 
-/// One row of `bias.csv`: a bias measurement at one env step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BiasRow {
-    /// Env step.
-    pub step: u64,
-    /// Mean critic estimate over the sampled pairs.
-    pub estimate: f64,
-    /// Mean Monte-Carlo true value.
-    pub true_value: f64,
-}
-
-/// `bias.csv`'s header; [`crate::sinks::FileSink`] writes it, [`read_run`] reads it.
-pub const BIAS_HEADER: &str = "step,pairs,rollouts,estimate,true_value,bias,normalized_bias_mean,normalized_bias_std,\
-                               soft_true_value,soft_bias,true_value_sem,seconds";
+pub use crate::sinks::files::BiasRecord as BiasRow;
 
 fn csv_rows(path: &Path) -> Result<Vec<Vec<String>>> {
     let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
@@ -77,6 +66,10 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         .and_then(|v| v.as_str())
         .with_context(|| format!("{}: no agent.name", config_path.display()))?
         .to_owned();
+    let seed = get(&["trainer", "seed"])
+        .and_then(|v| v.as_integer())
+        .and_then(|v| u64::try_from(v).ok())
+        .with_context(|| format!("{}: no trainer.seed", config_path.display()))?;
     let eval_path = dir.join("eval.csv");
     let mut eval = Vec::new();
     if eval_path.is_file() {
@@ -87,15 +80,25 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
     let bias_path = dir.join("bias.csv");
     let mut bias = Vec::new();
     if bias_path.is_file() {
-        for (i, row) in csv_rows(&bias_path)?.iter().enumerate() {
-            bias.push(BiasRow {
-                step: field(row, 0, &bias_path, i)?,
-                estimate: field(row, 3, &bias_path, i)?,
-                true_value: field(row, 4, &bias_path, i)?,
-            });
+        let mut reader =
+            csv::Reader::from_path(&bias_path).with_context(|| format!("reading {}", bias_path.display()))?;
+        for (i, row) in reader.deserialize::<BiasRow>().enumerate() {
+            bias.push(row.with_context(|| {
+                format!(
+                    "{} row {}: not a bias.csv row of this bc3 version (columns: the fields of BiasRecord)",
+                    bias_path.display(),
+                    i + 1
+                )
+            })?);
         }
     }
-    Ok(RunResults { algo, env, eval, bias })
+    Ok(RunResults {
+        algo,
+        env,
+        seed,
+        eval,
+        bias,
+    })
 }
 
 /// Every run directory at or below each of `roots` (a directory with a `config.toml`).
@@ -159,6 +162,42 @@ pub fn mean_std_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
         .collect()
 }
 
+/// Student's t quantile `t_{0.975, df}` (two-sided 95%), for df = 1..30; 1.96 beyond.
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    T.get(df.wrapping_sub(1)).copied().unwrap_or(1.96)
+}
+
+/// Half-width of the 95% confidence interval of a mean of `values` (Student's t, ddof 1);
+/// 0 for fewer than two values.
+pub fn ci95_half_width(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    t975(n - 1) * (var / n as f64).sqrt()
+}
+
+/// A quantity averaged over seeds at the env steps every seed has, with the 95% confidence
+/// interval of that mean: `(step, mean, half-width)`.
+pub fn mean_ci95_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
+    let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for curve in curves {
+        for &(step, v) in curve {
+            at.entry(step).or_default().push(v);
+        }
+    }
+    at.into_iter()
+        .filter(|(_, vs)| vs.len() == curves.len())
+        .map(|(step, vs)| (step, vs.iter().sum::<f64>() / vs.len() as f64, ci95_half_width(&vs)))
+        .collect()
+}
+
 /// Paper order of the tasks, then others by name.
 pub fn env_order(env: &str) -> (usize, String) {
     const ORDER: [&str; 6] = [
@@ -190,6 +229,16 @@ mod tests {
         let b = vec![(1000, 3.0), (2000, 5.0)];
         let m = mean_std_over_seeds(&[a, b]);
         assert_eq!(m, vec![(1000, 2.0, 1.0), (2000, 4.0, 1.0)]);
+    }
+
+    #[test]
+    fn ci95_matches_students_t() {
+        // [1, 2, 3]: mean 2, s = 1, t_{0.975, 2} = 4.303: half-width 4.303 / sqrt(3).
+        assert!((ci95_half_width(&[1.0, 2.0, 3.0]) - 4.303 / 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!(ci95_half_width(&[5.0]), 0.0);
+        let m = mean_ci95_over_seeds(&[vec![(10, 1.0)], vec![(10, 3.0)]]);
+        assert_eq!(m.len(), 1);
+        assert!((m[0].2 - 12.706 * 1.0).abs() < 1e-9, "{m:?}");
     }
 
     #[test]

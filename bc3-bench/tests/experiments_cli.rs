@@ -173,8 +173,16 @@ fn a_sweep_runs_in_parallel_skips_finished_cells_and_writes_a_slurm_script() {
 fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
     let sweeps = root().join("configs/sweeps");
     let mut n = 0;
-    for entry in std::fs::read_dir(&sweeps).unwrap() {
-        let path = entry.unwrap().path();
+    let mut files: Vec<PathBuf> = Vec::new();
+    for dir in [sweeps.clone(), sweeps.join("results")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                files.push(path);
+            }
+        }
+    }
+    for path in files {
         let listed = ok(&bc3_bench()
             .arg("sweep")
             .arg(&path)
@@ -183,10 +191,10 @@ fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
             .arg(scratch("list"))
             .output()
             .unwrap());
-        assert!(listed.lines().count() >= 8, "{}: {listed}", path.display());
+        assert!(listed.lines().count() >= 6, "{}: {listed}", path.display());
         n += 1;
     }
-    assert!(n >= 6, "only {n} sweeps");
+    assert!(n >= 6 + 2 + 3, "only {n} sweeps");
     let fig2 = ok(&bc3_bench()
         .arg("sweep")
         .arg(sweeps.join("fig2-high-dim.toml"))

@@ -111,15 +111,50 @@ impl CriticEnsembleConfig {
         self
     }
 
-    /// Initialises the ensemble on `device`, every member independently, from `rng`.
-    pub fn init<R: Rng>(&self, rng: &mut R, device: &Device) -> CriticEnsemble {
-        assert!(self.members >= 1, "a critic ensemble needs at least one member");
+    /// Layer widths `[obs + act, hidden..., 1]`.
+    fn widths(&self) -> Vec<usize> {
         let mut widths = vec![self.obs_dim + self.act_dim];
         widths.extend(&self.hidden);
         widths.push(1);
-        let layers = widths
+        widths
+    }
+
+    /// Initialises the ensemble on `device`, every member independently, from one `rng`.
+    pub fn init<R: Rng>(&self, rng: &mut R, device: &Device) -> CriticEnsemble {
+        assert!(self.members >= 1, "a critic ensemble needs at least one member");
+        let layers = self
+            .widths()
             .windows(2)
             .map(|w| EnsembleLinear::new(self.members, w[0], w[1], rng, device))
+            .collect();
+        CriticEnsemble {
+            layers,
+            activation: self.activation,
+        }
+    }
+
+    /// Initialises member k from its own stream `rngs[k]` (what a run does, see
+    /// [`crate::seeding`]): member k's weights do not depend on K or on the other members.
+    pub fn init_per_member<R: Rng>(&self, rngs: &mut [R], device: &Device) -> CriticEnsemble {
+        assert!(self.members >= 1, "a critic ensemble needs at least one member");
+        assert_eq!(rngs.len(), self.members, "one stream per member");
+        let layers = self
+            .widths()
+            .windows(2)
+            .map(|w| {
+                let (d_in, d_out) = (w[0], w[1]);
+                let bound = 1.0 / (d_in as f32).sqrt();
+                let mut weight = Vec::with_capacity(self.members * d_in * d_out);
+                let mut bias = Vec::with_capacity(self.members * d_out);
+                for rng in rngs.iter_mut() {
+                    weight.extend((0..d_in * d_out).map(|_| rng.random_range(-bound..bound)));
+                    bias.extend((0..d_out).map(|_| rng.random_range(-bound..bound)));
+                }
+                EnsembleLinear::from_tensors(
+                    Tensor::from_data(TensorData::new(weight, [self.members, d_in, d_out]), device),
+                    Tensor::from_data(TensorData::new(bias, [self.members, 1, d_out]), device),
+                )
+            })
             .collect();
         CriticEnsemble {
             layers,

@@ -112,6 +112,17 @@ pub enum EnvError {
         /// What did not match.
         reason: String,
     },
+    /// A float64 action for an env that applies float32 actions only.
+    #[error(
+        "{env} applies float32 actions only, and action value {value} is not a float32 number: \
+         round the actions to float32 first, or use an env that implements `Env::step_f64`"
+    )]
+    Precision {
+        /// Environment id.
+        env: String,
+        /// The first value that float32 would round.
+        value: f64,
+    },
     /// The simulator refused an operation.
     #[error("simulator error in {env}: {message}")]
     Simulator {
@@ -170,6 +181,38 @@ pub struct GeomShape {
     pub rgba: [f32; 4],
 }
 
+/// An action at the precision it was given (Gymnasium computes in the action array's dtype).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action<'a> {
+    /// A float32 action, what the agents produce and Gymnasium's action spaces hold.
+    F32(&'a [f32]),
+    /// A float64 action (e.g. from a trajectory recorded with float64 arrays).
+    F64(&'a [f64]),
+}
+
+impl Action<'_> {
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        match self {
+            Action::F32(a) => a.len(),
+            Action::F64(a) => a.len(),
+        }
+    }
+
+    /// No values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Value `i` widened to f64 (exact for both precisions).
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Action::F32(a) => f64::from(a[i]),
+            Action::F64(a) => a[i],
+        }
+    }
+}
+
 /// A reinforcement-learning environment with Gymnasium's semantics.
 ///
 /// `reset` must be called before the first `step` and after every step that returned
@@ -191,6 +234,22 @@ pub trait Env: Send {
 
     /// Advances one step with `action` (length `action_space().dim()`).
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
+
+    /// [`Env::step`] with a float64 action applied at that precision, as Gymnasium applies a
+    /// float64 array (MuJoCo's `ctrl` is float64; the control cost is then computed in float64
+    /// too), so that a float64 Gymnasium trajectory replays bit-identically. The default accepts
+    /// only values that are exactly float32 numbers and steps with those; envs whose maths
+    /// depends on the precision override it.
+    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        let narrow: Vec<f32> = action.iter().map(|a| *a as f32).collect();
+        if let Some((a, _)) = action.iter().zip(&narrow).find(|(a, n)| f64::from(**n) != **a) {
+            return Err(EnvError::Precision {
+                env: self.id().to_owned(),
+                value: *a,
+            });
+        }
+        self.step(&narrow)
+    }
 
     /// Simulated seconds per `step`.
     fn dt(&self) -> f64;
@@ -241,6 +300,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         (**self).step(action)
+    }
+    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        (**self).step_f64(action)
     }
     fn dt(&self) -> f64 {
         (**self).dt()

@@ -9,6 +9,7 @@
 //! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
+//! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
 
 /// The burn version bc3 is built on, re-exported so users implement [`Aggregate`] against it.
 pub use burn;
@@ -24,12 +25,13 @@ pub mod env;
 pub mod mlp;
 pub mod polyak;
 pub mod replay;
+pub mod seeding;
 
 pub use activation::Activation;
 pub use actor::{DeterministicActor, PolicySample, SquashedGaussianActor};
 pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
 pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
-pub use env::{BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
+pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
 pub use polyak::{hard_update, soft_update};
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};

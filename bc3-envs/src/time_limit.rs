@@ -25,6 +25,15 @@ impl<E: Env> TimeLimit<E> {
         self.elapsed
     }
 
+    /// Counts one step, truncating at the limit.
+    fn count(&mut self, mut step: Step) -> Step {
+        self.elapsed += 1;
+        if self.elapsed >= self.max_episode_steps {
+            step.truncated = true;
+        }
+        step
+    }
+
     /// The wrapped env.
     pub fn inner(&self) -> &E {
         &self.inner
@@ -46,12 +55,12 @@ impl<E: Env> Env for TimeLimit<E> {
         self.inner.reset(seed)
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        let mut step = self.inner.step(action)?;
-        self.elapsed += 1;
-        if self.elapsed >= self.max_episode_steps {
-            step.truncated = true;
-        }
-        Ok(step)
+        let step = self.inner.step(action)?;
+        Ok(self.count(step))
+    }
+    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        let step = self.inner.step_f64(action)?;
+        Ok(self.count(step))
     }
     fn dt(&self) -> f64 {
         self.inner.dt()

@@ -216,15 +216,30 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
         r.true_value_sem
     );
     assert!((r.bias - 1.0).abs() < 4.5 * r.true_value_sem + 1e-6, "bias {}", r.bias);
-    // REDQ normalisation, recomputed from the per-pair values.
-    let normalized: Vec<f64> = r
-        .per_pair
-        .iter()
-        .map(|p| (p.estimate - p.true_mean) / p.true_mean.abs().max(10.0))
-        .collect();
-    let mean = normalized.iter().sum::<f64>() / normalized.len() as f64;
-    assert!((r.normalized_bias_mean - mean).abs() < 1e-12);
-    assert!(r.normalized_bias_std > 0.0);
+    // REDQ's normalisation divides by the SOFT return per pair (what REDQ's code does for its
+    // soft critics); the plain variant by the plain return. Recomputed from the per-pair values.
+    let norm = |g: fn(&bc3_agents::PairValue) -> f64| -> (f64, f64) {
+        let v: Vec<f64> = r
+            .per_pair
+            .iter()
+            .map(|p| (p.estimate - g(p)) / g(p).abs().max(10.0))
+            .collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (
+            m,
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt(),
+        )
+    };
+    let (soft_m, soft_s) = norm(|p| p.soft_mean);
+    let (plain_m, plain_s) = norm(|p| p.true_mean);
+    assert!((r.normalized_bias_mean - soft_m).abs() < 1e-12);
+    assert!((r.normalized_bias_std - soft_s).abs() < 1e-12);
+    assert!((r.plain_normalized_bias_mean - plain_m).abs() < 1e-12);
+    assert!((r.plain_normalized_bias_std - plain_s).abs() < 1e-12);
+    // With alpha > 0 the two differ: the soft return is larger by alpha ln 2 per policy step.
+    assert!(r.soft_true_value > r.true_value + 1e-6);
+    assert_eq!(r.alpha, alpha);
+    assert!((r.soft_bias - (r.estimate - r.soft_true_value)).abs() < 1e-12);
 }
 
 #[test]

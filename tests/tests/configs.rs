@@ -6,7 +6,7 @@ use bc3_agents::RunConfig;
 fn every_shipped_config_is_valid() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let mut seen = 0;
-    for dir in ["quick", "paper", "ablations"] {
+    for dir in ["quick", "paper", "ablations", "controlled"] {
         for entry in std::fs::read_dir(root.join(dir)).unwrap() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
@@ -25,7 +25,7 @@ fn every_shipped_config_is_valid() {
             }
         }
     }
-    assert!(seen >= 4 + 25 + 12, "only {seen} configs found");
+    assert!(seen >= 4 + 25 + 12 + 24, "only {seen} configs found");
 }
 
 #[test]
@@ -104,6 +104,115 @@ fn the_ablations_change_only_what_they_ablate() {
             expected.members = k;
             assert_eq!(run.agent, expected);
             assert_eq!(run.trainer, paper.trainer);
+        }
+    }
+}
+
+/// Every leaf of a TOML table as `dotted.key -> value`.
+fn leaves(prefix: &str, table: &toml::Table, out: &mut std::collections::BTreeMap<String, toml::Value>) {
+    for (k, v) in table {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(t) if key != "agent.temperature" => leaves(&key, t, out),
+            _ => {
+                out.insert(key, v.clone());
+            }
+        }
+    }
+}
+
+fn flat(rel: &str) -> std::collections::BTreeMap<String, toml::Value> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(rel);
+    let table: toml::Table = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let mut out = std::collections::BTreeMap::new();
+    leaves("", &table, &mut out);
+    // Parsing as RunConfig as well makes sure no key is silently ignored.
+    load(rel);
+    out
+}
+
+#[test]
+fn each_controlled_pair_differs_only_in_the_critic_ensemble() {
+    // Sorted, as the differing keys come out of the BTreeMap.
+    const ENSEMBLE_KEYS: [&str; 5] = [
+        "agent.actor_rule",
+        "agent.bagging",
+        "agent.members",
+        "agent.name",
+        "agent.target_rule",
+    ];
+    for variant in ["table1", "text-alpha"] {
+        for (file, env) in TASKS {
+            let (bc3, sac) = (
+                flat(&format!("controlled/bc3-{variant}-{file}.toml")),
+                flat(&format!("controlled/sac-{variant}-{file}.toml")),
+            );
+            assert_eq!(
+                bc3.keys().collect::<Vec<_>>(),
+                sac.keys().collect::<Vec<_>>(),
+                "{variant}/{file}: the two files set different keys"
+            );
+            let differing: Vec<&str> = bc3.keys().filter(|k| bc3[*k] != sac[*k]).map(String::as_str).collect();
+            assert_eq!(
+                differing, ENSEMBLE_KEYS,
+                "{variant}/{file}: the pair must differ in exactly the ensemble keys"
+            );
+            let (b, s) = (
+                load(&format!("controlled/bc3-{variant}-{file}.toml")),
+                load(&format!("controlled/sac-{variant}-{file}.toml")),
+            );
+            assert_eq!(b.env, env);
+            assert_eq!((b.agent.members, s.agent.members), (5, 2));
+            assert_eq!(b.agent.bagging, bc3_core::BaggingMode::Independent);
+            assert_eq!(s.agent.bagging, bc3_core::BaggingMode::Shared);
+            let (alpha, lr) = match variant {
+                "table1" => (0.02, 1e-4),
+                _ => (0.2, 3e-4),
+            };
+            assert_eq!(b.agent.temperature, bc3_agents::Temperature::Fixed { alpha });
+            assert_eq!((b.agent.actor_lr, b.agent.critic_lr), (lr, lr));
+            // The Table 1 BC3 is the paper preset itself (only its label differs).
+            if variant == "table1" {
+                let paper = load(&format!("paper/bc3-{file}.toml"));
+                assert_eq!(
+                    bc3_agents::AgentConfig {
+                        name: "bc3".into(),
+                        ..b.agent.clone()
+                    },
+                    paper.agent
+                );
+                assert_eq!(b.trainer, paper.trainer);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_sweep_file_names_existing_valid_configs() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/sweeps");
+    let mut files = Vec::new();
+    for dir in [root.clone(), root.join("results")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                files.push(path);
+            }
+        }
+    }
+    assert!(files.len() >= 6 + 2 + 3, "only {} sweep files", files.len());
+    for path in files {
+        let sweep: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        for config in sweep["configs"].as_array().unwrap() {
+            let config = path.parent().unwrap().join(config.as_str().unwrap());
+            let text = std::fs::read_to_string(&config)
+                .unwrap_or_else(|e| panic!("{}: {}: {e}", path.display(), config.display()));
+            toml::from_str::<RunConfig>(&text).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
         }
     }
 }

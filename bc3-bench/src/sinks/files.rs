@@ -2,14 +2,12 @@
 //! update), `episodes.csv`, `eval.csv` (step, mean, std, every episode's return), and for runs
 //! that measure it `bias.csv` (one row per measurement) with `bias-pairs.csv` (every pair).
 
-use std::fs::{File, OpenOptions};
+use std::fs::{self, File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use bc3_agents::{BiasReport, Event, EventSink};
-
-use crate::results::BIAS_HEADER;
+use bc3_agents::{BiasReport, Event, EventSink, PairValue};
 
 /// Appends events to the run directory's CSV files (appending, so a resumed run continues
 /// them). A write error is reported once on stderr and never stops training.
@@ -107,40 +105,125 @@ impl EventSink for FileSink {
     }
 }
 
-/// Appends one measurement to `dir/bias.csv` and its pairs to `dir/bias-pairs.csv`, durably.
-pub fn append_bias(dir: &Path, step: u64, r: &BiasReport) -> std::io::Result<()> {
-    let mut w = open_io(dir, "bias.csv", BIAS_HEADER)?;
-    writeln!(
-        w,
-        "{step},{},{},{},{},{},{},{},{},{},{},{}",
-        r.pairs,
-        r.rollouts,
-        r.estimate,
-        r.true_value,
-        r.bias,
-        r.normalized_bias_mean,
-        r.normalized_bias_std,
-        r.soft_true_value,
-        r.soft_bias,
-        r.true_value_sem,
-        r.seconds
-    )?;
-    w.flush()?;
-    let mut w = open_io(
-        dir,
-        "bias-pairs.csv",
-        "step,index,estimate,true_mean,true_std,soft_mean",
-    )?;
-    for p in &r.per_pair {
-        writeln!(
-            w,
-            "{step},{},{},{},{},{}",
-            p.index, p.estimate, p.true_mean, p.true_std, p.soft_mean
-        )?;
-    }
-    w.flush()
+/// One row of `bias.csv`: one measurement (see [`BiasReport`] for each field's meaning). The
+/// header is these field names, in this order; [`crate::results`] reads the file back by them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BiasRecord {
+    /// Env step of the measurement.
+    pub step: u64,
+    /// M.
+    pub pairs: usize,
+    /// R.
+    pub rollouts: usize,
+    /// Temperature of the soft return (0: deterministic family).
+    pub alpha: f64,
+    /// Mean critic estimate.
+    pub estimate: f64,
+    /// Mean plain discounted return.
+    pub true_value: f64,
+    /// `estimate - true_value`.
+    pub bias: f64,
+    /// Mean entropy-augmented return.
+    pub soft_true_value: f64,
+    /// `estimate - soft_true_value`.
+    pub soft_bias: f64,
+    /// REDQ's normalised bias (against the soft return), mean over pairs.
+    pub normalized_bias_mean: f64,
+    /// Its std over pairs.
+    pub normalized_bias_std: f64,
+    /// Normalised against the plain return, mean over pairs.
+    pub plain_normalized_bias_mean: f64,
+    /// Its std over pairs.
+    pub plain_normalized_bias_std: f64,
+    /// Standard error of `true_value`.
+    pub true_value_sem: f64,
+    /// Standard error of `soft_true_value`.
+    pub soft_true_value_sem: f64,
+    /// Env steps simulated.
+    pub env_steps: u64,
+    /// Wall-clock seconds.
+    pub seconds: f64,
 }
 
-fn open_io(dir: &Path, name: &str, header: &str) -> std::io::Result<BufWriter<File>> {
-    open(dir, name, header).map_err(std::io::Error::other)
+impl BiasRecord {
+    /// The row of measurement `r` at env step `step`.
+    pub fn new(step: u64, r: &BiasReport) -> Self {
+        Self {
+            step,
+            pairs: r.pairs,
+            rollouts: r.rollouts,
+            alpha: r.alpha,
+            estimate: r.estimate,
+            true_value: r.true_value,
+            bias: r.bias,
+            soft_true_value: r.soft_true_value,
+            soft_bias: r.soft_bias,
+            normalized_bias_mean: r.normalized_bias_mean,
+            normalized_bias_std: r.normalized_bias_std,
+            plain_normalized_bias_mean: r.plain_normalized_bias_mean,
+            plain_normalized_bias_std: r.plain_normalized_bias_std,
+            true_value_sem: r.true_value_sem,
+            soft_true_value_sem: r.soft_true_value_sem,
+            env_steps: r.env_steps,
+            seconds: r.seconds,
+        }
+    }
+}
+
+/// One row of `bias-pairs.csv`: one pair of one measurement (fields as [`PairValue`]'s).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BiasPairRecord {
+    /// Env step of the measurement.
+    pub step: u64,
+    /// Replay index of the pair.
+    pub index: usize,
+    /// Critic estimate.
+    pub estimate: f64,
+    /// Mean plain return over R rollouts.
+    pub true_mean: f64,
+    /// Its std.
+    pub true_std: f64,
+    /// Mean soft return over R rollouts.
+    pub soft_mean: f64,
+    /// Its std.
+    pub soft_std: f64,
+}
+
+impl BiasPairRecord {
+    /// The row of pair `p` measured at env step `step`.
+    pub fn new(step: u64, p: &PairValue) -> Self {
+        Self {
+            step,
+            index: p.index,
+            estimate: p.estimate,
+            true_mean: p.true_mean,
+            true_std: p.true_std,
+            soft_mean: p.soft_mean,
+            soft_std: p.soft_std,
+        }
+    }
+}
+
+/// Appends serde `rows` to the CSV file `dir/name` (header only when the file is new) and
+/// flushes them to disk.
+fn append_rows<T: serde::Serialize>(dir: &Path, name: &str, rows: impl IntoIterator<Item = T>) -> std::io::Result<()> {
+    let path = dir.join(name);
+    let fresh = !path.exists() || fs::metadata(&path)?.len() == 0;
+    let file = OpenOptions::new().create(true).append(true).open(&path)?;
+    let mut w = csv::WriterBuilder::new().has_headers(fresh).from_writer(file);
+    for row in rows {
+        w.serialize(row).map_err(std::io::Error::other)?;
+    }
+    w.flush()?;
+    w.get_ref().sync_data()
+}
+
+/// Appends one measurement to `dir/bias.csv` and its pairs to `dir/bias-pairs.csv`, durably.
+pub fn append_bias(dir: &Path, step: u64, r: &BiasReport) -> std::io::Result<()> {
+    append_rows(dir, "bias.csv", [BiasRecord::new(step, r)])?;
+    append_rows(
+        dir,
+        "bias-pairs.csv",
+        r.per_pair.iter().map(|p| BiasPairRecord::new(step, p)),
+    )
 }

@@ -229,6 +229,8 @@ impl RerunSink {
                 self.scalar("bias/true_value", report.true_value)?;
                 self.scalar("bias/bias", report.bias)?;
                 self.scalar("bias/normalized_bias", report.normalized_bias_mean)?;
+                self.scalar("bias/soft_true_value", report.soft_true_value)?;
+                self.scalar("bias/soft_bias", report.soft_bias)?;
             }
             Event::Rollout { step, rollout } => self.rollout(*step, rollout)?,
             _ => {}

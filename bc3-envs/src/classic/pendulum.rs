@@ -45,6 +45,22 @@ impl Pendulum {
     }
 
     /// Gymnasium's observation: float32 `[cos th, sin th, th_dot]`, widened to f64.
+    /// Gymnasium's dynamics given the control cost and torque term of the action.
+    fn integrate(&mut self, u_cost: f64, torque: f64) -> Step {
+        let costs = angle_normalize(self.th).powi(2) + 0.1 * self.th_dot.powi(2) + u_cost;
+        let new_th_dot = self.th_dot + (3.0 * G / (2.0 * L) * self.th.sin() + torque) * DT;
+        let new_th_dot = new_th_dot.clamp(-MAX_SPEED, MAX_SPEED);
+        self.th += new_th_dot * DT;
+        self.th_dot = new_th_dot;
+        Step {
+            obs: self.obs(),
+            reward: -costs,
+            terminated: false,
+            truncated: false,
+            info: Vec::new(),
+        }
+    }
+
     fn obs(&self) -> Vec<f64> {
         vec![
             self.th.cos() as f32 as f64,
@@ -91,19 +107,21 @@ impl Env for Pendulum {
         // Gymnasium clips in float32 and mixes f32 and f64 exactly like this (NumPy 2 promotion).
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let u_cost = (0.001f32 * (u * u)) as f64;
-        let costs = angle_normalize(self.th).powi(2) + 0.1 * self.th_dot.powi(2) + u_cost;
         let torque = (3.0f32 / (M * L * L) as f32 * u) as f64;
-        let new_th_dot = self.th_dot + (3.0 * G / (2.0 * L) * self.th.sin() + torque) * DT;
-        let new_th_dot = new_th_dot.clamp(-MAX_SPEED, MAX_SPEED);
-        self.th += new_th_dot * DT;
-        self.th_dot = new_th_dot;
-        Ok(Step {
-            obs: self.obs(),
-            reward: -costs,
-            terminated: false,
-            truncated: false,
-            info: Vec::new(),
-        })
+        Ok(self.integrate(u_cost, torque))
+    }
+
+    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        if action.len() != 1 {
+            return Err(EnvError::Dimension {
+                what: "action",
+                got: action.len(),
+                expected: 1,
+            });
+        }
+        // A float64 action stays float64 throughout, as in Gymnasium.
+        let u = action[0].clamp(-f64::from(MAX_TORQUE), f64::from(MAX_TORQUE));
+        Ok(self.integrate(0.001 * (u * u), 3.0 / (M * L * L) * u))
     }
 
     fn dt(&self) -> f64 {

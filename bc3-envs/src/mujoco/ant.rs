@@ -1,8 +1,8 @@
 //! Ant-v5 (`gymnasium/envs/mujoco/ant_v5.py`, default arguments, main body 1).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
-use super::env::{Outcome, Task, control_cost, extend_clipped};
+use super::env::{Outcome, Task, control_cost, extend_clipped, numpy_pairwise_sum};
 use super::sim::{MujocoSim, Noise};
 
 /// Quadruped: obs `qpos[2:] ++ qvel ++ clip(cfrc_ext[1:], -1, 1)` (105).
@@ -66,14 +66,15 @@ impl Task for Ant {
         let p = sim.data().xpos()[MAIN_BODY];
         [p[0], p[1]]
     }
-    fn outcome(&self, sim: &MujocoSim, action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let dt = sim.dt();
         let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
         let healthy = Self::is_healthy(sim);
         let forward = x_velocity * self.forward_reward_weight;
         let survive = if healthy { self.healthy_reward } else { 0.0 };
         let ctrl = control_cost(self.ctrl_cost_weight, action);
-        let contact = self.contact_cost_weight * Self::clipped_contact_forces(sim).map(|f| f * f).sum::<f64>();
+        let squares: Vec<f64> = Self::clipped_contact_forces(sim).map(|f| f * f).collect();
+        let contact = self.contact_cost_weight * numpy_pairwise_sum(&squares);
         let q = sim.data().qpos();
         Outcome {
             reward: forward + survive - (ctrl + contact),

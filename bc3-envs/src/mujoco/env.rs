@@ -1,7 +1,7 @@
 //! [`MujocoEnv`]: the one `Env` implementation for every MuJoCo task; a task only says how it
 //! resets, observes and rewards ([`Task`]).
 
-use bc3_core::{BodyPose, BoxSpace, Env, EnvError, GeomShape, RewardTerms, SimState, Step};
+use bc3_core::{Action, BodyPose, BoxSpace, Env, EnvError, GeomShape, RewardTerms, SimState, Step};
 
 use super::sim::MujocoSim;
 
@@ -32,7 +32,7 @@ pub trait Task: Send + std::fmt::Debug {
         [sim.data().qpos()[0], 0.0]
     }
     /// Reward, termination and info after a step from `before` to `after` progress positions.
-    fn outcome(&self, sim: &MujocoSim, action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome;
+    fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome;
 }
 
 /// A MuJoCo task with Gymnasium v5 semantics (without the time limit: see
@@ -73,6 +73,22 @@ impl<T: Task> MujocoEnv<T> {
         &self.sim
     }
 
+    /// One step at the action's own precision (Gymnasium's `step`).
+    fn step_action(&mut self, action: Action<'_>) -> Result<Step, EnvError> {
+        let before = self.progress;
+        self.sim.do_simulation(action)?;
+        let after = self.task.progress(&self.sim);
+        self.progress = after;
+        let out = self.task.outcome(&self.sim, action, before, after);
+        Ok(Step {
+            obs: self.observe(),
+            reward: out.reward,
+            terminated: out.terminated,
+            truncated: false,
+            info: out.info,
+        })
+    }
+
     fn observe(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(self.obs_space.dim());
         self.task.observe(&self.sim, &mut obs);
@@ -105,18 +121,11 @@ impl<T: Task> Env for MujocoEnv<T> {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        let before = self.progress;
-        self.sim.do_simulation(action)?;
-        let after = self.task.progress(&self.sim);
-        self.progress = after;
-        let out = self.task.outcome(&self.sim, action, before, after);
-        Ok(Step {
-            obs: self.observe(),
-            reward: out.reward,
-            terminated: out.terminated,
-            truncated: false,
-            info: out.info,
-        })
+        self.step_action(Action::F32(action))
+    }
+
+    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        self.step_action(Action::F64(action))
     }
 
     fn dt(&self) -> f64 {
@@ -162,34 +171,42 @@ impl<T: Task> Env for MujocoEnv<T> {
     }
 }
 
-/// `weight * sum(a^2)` over a float32 action, computed in float32 exactly as Gymnasium's
-/// `ctrl_cost_weight * np.sum(np.square(action))` is (NumPy 2 keeps a float32 array's sum in
-/// float32, with its pairwise summation order, and the Python-float weight is "weak"). Where
-/// forward reward and control cost nearly cancel, f64 arithmetic would differ from Gymnasium's
-/// reward by more than 1e-6 relative.
-pub(crate) fn control_cost(weight: f64, action: &[f32]) -> f64 {
-    let squares: Vec<f32> = action.iter().map(|a| a * a).collect();
-    f64::from(weight as f32 * numpy_pairwise_sum(&squares))
+/// `weight * sum(a^2)` computed exactly as Gymnasium's `ctrl_cost_weight *
+/// np.sum(np.square(action))` is: for a float32 action in float32 (NumPy 2 keeps a float32
+/// array's sum in float32, with its pairwise summation order, and the Python-float weight is
+/// "weak"), for a float64 action in float64. Where forward reward and control cost nearly
+/// cancel, the other precision would differ from Gymnasium's reward by more than 1e-6 relative.
+pub(crate) fn control_cost(weight: f64, action: Action<'_>) -> f64 {
+    match action {
+        Action::F32(a) => {
+            let squares: Vec<f32> = a.iter().map(|a| a * a).collect();
+            f64::from(weight as f32 * numpy_pairwise_sum(&squares))
+        }
+        Action::F64(a) => {
+            let squares: Vec<f64> = a.iter().map(|a| a * a).collect();
+            weight * numpy_pairwise_sum(&squares)
+        }
+    }
 }
 
-/// NumPy's `pairwise_sum` for float32: sequential below 8 elements, eight interleaved
-/// accumulators up to 128, recursive halving (at a multiple of 8) beyond.
-fn numpy_pairwise_sum(a: &[f32]) -> f32 {
+/// NumPy's `pairwise_sum` (float32 and float64 share it): sequential below 8 elements, eight
+/// interleaved accumulators up to 128, recursive halving (at a multiple of 8) beyond.
+pub(crate) fn numpy_pairwise_sum<T: Copy + Default + std::ops::Add<Output = T> + std::ops::AddAssign>(a: &[T]) -> T {
     let n = a.len();
     if n < 8 {
-        a.iter().fold(0.0f32, |acc, x| acc + x)
+        a.iter().fold(T::default(), |acc, x| acc + *x)
     } else if n <= 128 {
-        let mut r = [0.0f32; 8];
+        let mut r = [T::default(); 8];
         r.copy_from_slice(&a[..8]);
         let whole = n - n % 8;
         for chunk in a[8..whole].chunks_exact(8) {
             for (acc, x) in r.iter_mut().zip(chunk) {
-                *acc += x;
+                *acc += *x;
             }
         }
         let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
         for x in &a[whole..] {
-            res += x;
+            res += *x;
         }
         res
     } else {

@@ -1,6 +1,6 @@
 //! HalfCheetah-v5 (`gymnasium/envs/mujoco/half_cheetah_v5.py`, default arguments).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, control_cost};
 use super::sim::{MujocoSim, Noise};
@@ -41,7 +41,7 @@ impl Task for HalfCheetah {
         out.extend_from_slice(&sim.data().qpos()[1..]);
         out.extend_from_slice(sim.data().qvel());
     }
-    fn outcome(&self, sim: &MujocoSim, action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let x_velocity = (after[0] - before[0]) / sim.dt();
         let forward = self.forward_reward_weight * x_velocity;
         let ctrl = control_cost(self.ctrl_cost_weight, action);

@@ -1,6 +1,6 @@
 //! Hopper-v5 (`gymnasium/envs/mujoco/hopper_v5.py`, default arguments).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, control_cost, extend_clipped};
 use super::sim::{MujocoSim, Noise};
@@ -57,7 +57,7 @@ impl Task for Hopper {
         out.extend_from_slice(&sim.data().qpos()[1..]);
         extend_clipped(out, sim.data().qvel().iter().copied(), -10.0, 10.0);
     }
-    fn outcome(&self, sim: &MujocoSim, action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let x_velocity = (after[0] - before[0]) / sim.dt();
         let healthy = Self::is_healthy(sim);
         let forward = self.forward_reward_weight * x_velocity;

@@ -1,8 +1,8 @@
 //! Humanoid-v5 (`gymnasium/envs/mujoco/humanoid_v5.py`, default arguments).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
-use super::env::{Outcome, Task};
+use super::env::{Outcome, Task, numpy_pairwise_sum};
 use super::sim::{MujocoSim, Noise};
 
 /// 3-D humanoid: obs `qpos[2:] ++ qvel ++ cinert[1:] ++ cvel[1:] ++ qfrc_actuator[6:] ++
@@ -56,12 +56,15 @@ pub(crate) fn humanoid_obs_dim(sim: &MujocoSim) -> usize {
 
 /// `sum(ctrl^2)` over the data's controls.
 pub(crate) fn sum_sq_ctrl(sim: &MujocoSim) -> f64 {
-    sim.data().ctrl().iter().map(|c| c * c).sum()
+    let squares: Vec<f64> = sim.data().ctrl().iter().map(|c| c * c).collect();
+    numpy_pairwise_sum(&squares)
 }
 
 /// `sum(cfrc_ext^2)` over all bodies, world included.
 pub(crate) fn sum_sq_cfrc_ext(sim: &MujocoSim) -> f64 {
-    sim.data().cfrc_ext().iter().flatten().map(|f| f * f).sum()
+    // NumPy sums the flattened (nbody, 6) array pairwise: the same order, the same bits.
+    let squares: Vec<f64> = sim.data().cfrc_ext().iter().flatten().map(|f| f * f).collect();
+    numpy_pairwise_sum(&squares)
 }
 
 /// Uniform reset noise on qpos and qvel.
@@ -85,7 +88,7 @@ impl Task for Humanoid {
     fn progress(&self, sim: &MujocoSim) -> [f64; 2] {
         sim.mass_center_xy()
     }
-    fn outcome(&self, sim: &MujocoSim, _action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let dt = sim.dt();
         let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
         let q = sim.data().qpos();

@@ -1,6 +1,6 @@
 //! HumanoidStandup-v5 (`gymnasium/envs/mujoco/humanoidstandup_v5.py`, default arguments).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task};
 use super::humanoid::{humanoid_obs, humanoid_obs_dim, sum_sq_cfrc_ext, sum_sq_ctrl, uniform_reset};
@@ -44,7 +44,7 @@ impl Task for HumanoidStandup {
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         humanoid_obs(sim, out);
     }
-    fn outcome(&self, sim: &MujocoSim, _action: &[f32], _before: [f64; 2], _after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, _before: [f64; 2], _after: [f64; 2]) -> Outcome {
         let q = sim.data().qpos();
         let uph = q[2] / sim.timestep();
         let ctrl = self.ctrl_cost_weight * sum_sq_ctrl(sim);

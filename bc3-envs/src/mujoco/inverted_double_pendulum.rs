@@ -1,6 +1,6 @@
 //! InvertedDoublePendulum-v5 (`gymnasium/envs/mujoco/inverted_double_pendulum_v5.py`).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, extend_clipped};
 use super::sim::{MujocoSim, Noise};
@@ -44,7 +44,7 @@ impl Task for InvertedDoublePendulum {
         extend_clipped(out, d.qvel().iter().copied(), -10.0, 10.0);
         out.push(d.qfrc_constraint()[0].clamp(-10.0, 10.0));
     }
-    fn outcome(&self, sim: &MujocoSim, _action: &[f32], _before: [f64; 2], _after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, _before: [f64; 2], _after: [f64; 2]) -> Outcome {
         let d = sim.data();
         let [x, _, y] = d.site_xpos()[0];
         let terminated = y <= 1.0;

@@ -1,6 +1,6 @@
 //! InvertedPendulum-v5 (`gymnasium/envs/mujoco/inverted_pendulum_v5.py`, default arguments).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task};
 use super::sim::{MujocoSim, Noise};
@@ -34,7 +34,7 @@ impl Task for InvertedPendulum {
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
         out.extend(sim.state_vector());
     }
-    fn outcome(&self, sim: &MujocoSim, _action: &[f32], _before: [f64; 2], _after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, _before: [f64; 2], _after: [f64; 2]) -> Outcome {
         let terminated = !sim.state_vector().all(f64::is_finite) || sim.data().qpos()[1].abs() > 0.2;
         let reward = if terminated { 0.0 } else { 1.0 };
         Outcome {

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use bc3_core::{BodyPose, EnvError, GeomKind, GeomShape};
+use bc3_core::{Action, BodyPose, EnvError, GeomKind, GeomShape};
 use mujoco_rs::wrappers::mj_data::{MjData, MjtState};
 use mujoco_rs::wrappers::mj_model::{MjModel, MjtGeomBase, MjtObjBase};
 use rand::{Rng, SeedableRng};
@@ -141,7 +141,8 @@ impl MujocoSim {
 
     /// Gymnasium's `do_simulation`: `ctrl = action`, `frame_skip` x `mj_step`, then
     /// `mj_rnePostConstraint` so that `cfrc_ext` is valid.
-    pub fn do_simulation(&mut self, action: &[f32]) -> Result<(), EnvError> {
+    /// The action reaches `ctrl` unrounded at either precision.
+    pub fn do_simulation(&mut self, action: Action<'_>) -> Result<(), EnvError> {
         let nu = self.data.ctrl().len();
         if action.len() != nu {
             return Err(EnvError::Dimension {
@@ -150,8 +151,8 @@ impl MujocoSim {
                 expected: nu,
             });
         }
-        for (c, a) in self.data.ctrl_mut().iter_mut().zip(action) {
-            *c = f64::from(*a);
+        for (i, c) in self.data.ctrl_mut().iter_mut().enumerate() {
+            *c = action.get(i);
         }
         for _ in 0..self.frame_skip {
             self.data.step();

@@ -1,6 +1,6 @@
 //! Walker2d-v5 (`gymnasium/envs/mujoco/walker2d_v5.py`, default arguments, `walker2d_v5.xml`).
 
-use bc3_core::EnvError;
+use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, control_cost, extend_clipped};
 use super::sim::{MujocoSim, Noise};
@@ -53,7 +53,7 @@ impl Task for Walker2d {
         out.extend_from_slice(&sim.data().qpos()[1..]);
         extend_clipped(out, sim.data().qvel().iter().copied(), -10.0, 10.0);
     }
-    fn outcome(&self, sim: &MujocoSim, action: &[f32], before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let x_velocity = (after[0] - before[0]) / sim.dt();
         let healthy = Self::is_healthy(sim);
         let forward = self.forward_reward_weight * x_velocity;
