@@ -208,6 +208,9 @@ pub struct Checkpoint {
     pub state: LoopState,
     /// The replay buffer.
     pub buffer: ReplayBuffer,
+    /// How far each run file reached when this checkpoint was written ([`crate::EventSink::sync`]):
+    /// a resume cuts the files back to these lengths before appending.
+    pub outputs: crate::events::SinkMarks,
 }
 
 impl Checkpoint {
@@ -229,15 +232,20 @@ impl Checkpoint {
         fs::create_dir_all(dir).map_err(io)?;
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("checkpoint");
         let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        {
-            let mut f = fs::File::create(&tmp).map_err(io)?;
-            f.write_all(MAGIC).map_err(io)?;
-            f.write_all(&(payload.len() as u64).to_le_bytes()).map_err(io)?;
-            f.write_all(&crc32fast::hash(&payload).to_le_bytes()).map_err(io)?;
-            f.write_all(&payload).map_err(io)?;
-            f.sync_all().map_err(io)?;
+        let written = (|| {
+            let mut f = fs::File::create(&tmp)?;
+            f.write_all(MAGIC)?;
+            f.write_all(&(payload.len() as u64).to_le_bytes())?;
+            f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
+            f.write_all(&payload)?;
+            f.sync_all()?;
+            fs::rename(&tmp, path)
+        })();
+        if written.is_err() {
+            // A failed write (full disk, size limit) leaves no partial temporary behind.
+            fs::remove_file(&tmp).ok();
         }
-        fs::rename(&tmp, path).map_err(io)
+        written.map_err(io)
     }
 
     /// Reads and verifies a checkpoint.

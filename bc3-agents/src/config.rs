@@ -192,25 +192,70 @@ impl AgentConfig {
         })
     }
 
-    /// Checks the fields against each other, naming the first problem.
+    /// Checks every field's range and the fields against each other, naming the first problem
+    /// with its key (`agent.<field>`) and the allowed range.
     pub fn validate(&self) -> Result<(), String> {
         if self.members == 0 {
-            return Err("members must be >= 1".into());
+            return Err("agent.members = 0: must be >= 1".into());
         }
         self.target_rule
             .validate(self.members)
-            .map_err(|e| format!("target_rule: {e}"))?;
+            .map_err(|e| format!("agent.target_rule: {e}"))?;
         self.actor_rule
             .validate(self.members)
-            .map_err(|e| format!("actor_rule: {e}"))?;
-        if self.batch_size == 0 || self.policy_delay == 0 {
-            return Err("batch_size and policy_delay must be >= 1".into());
+            .map_err(|e| format!("agent.actor_rule: {e}"))?;
+        for (key, value) in [("batch_size", self.batch_size), ("policy_delay", self.policy_delay)] {
+            if value == 0 {
+                return Err(format!("agent.{key} = 0: must be >= 1"));
+            }
         }
-        if !(0.0..=1.0).contains(&self.tau) || !(0.0..=1.0).contains(&self.gamma) {
-            return Err("tau and gamma must lie in [0, 1]".into());
+        for (key, value) in [("tau", self.tau), ("gamma", self.gamma)] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(format!("agent.{key} = {value}: must lie in [0, 1]"));
+            }
+        }
+        for (key, value) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("alpha_lr", self.alpha_lr),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(format!("agent.{key} = {value}: must be a finite number > 0"));
+            }
+        }
+        for (key, value) in [
+            ("target_noise", self.target_noise),
+            ("target_noise_clip", self.target_noise_clip),
+            ("exploration_noise", self.exploration_noise),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(format!("agent.{key} = {value}: must be a finite number >= 0"));
+            }
+        }
+        match self.temperature {
+            Temperature::Fixed { alpha } if !(alpha.is_finite() && alpha >= 0.0) => {
+                return Err(format!(
+                    "agent.temperature.alpha = {alpha}: must be a finite number >= 0"
+                ));
+            }
+            Temperature::Learned { initial, .. } if !(initial.is_finite() && initial > 0.0) => {
+                return Err(format!(
+                    "agent.temperature.initial = {initial}: must be a finite number > 0"
+                ));
+            }
+            Temperature::Learned {
+                target_entropy: Some(h),
+                ..
+            } if !h.is_finite() => {
+                return Err(format!("agent.temperature.target_entropy = {h}: must be finite"));
+            }
+            _ => {}
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err("hidden must list positive layer widths".into());
+            return Err(format!(
+                "agent.hidden = {:?}: must list one or more positive layer widths",
+                self.hidden
+            ));
         }
         Ok(())
     }

@@ -79,7 +79,18 @@ pub struct Rollout {
 pub trait EventSink {
     /// Handles one event.
     fn emit(&mut self, event: &Event);
+
+    /// Makes everything emitted so far durable and says how far each of the sink's files
+    /// reaches (`file name -> bytes`). The trainer calls it right before each checkpoint and
+    /// stores the marks in it, so that a resumed run first cuts the files back to them and its
+    /// files then equal an uninterrupted run's. Sinks without files keep the default.
+    fn sync(&mut self) -> Result<SinkMarks, String> {
+        Ok(SinkMarks::new())
+    }
 }
+
+/// How far each output file of a run reached at a checkpoint: `file name -> byte length`.
+pub type SinkMarks = std::collections::BTreeMap<String, u64>;
 
 /// Keeps every event (tests, small runs).
 #[derive(Debug, Default)]

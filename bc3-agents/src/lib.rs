@@ -26,7 +26,7 @@ pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
 pub use config::{ActorBatch, ActorKind, AgentConfig, Temperature};
 pub use deterministic::DeterministicActorCritic;
-pub use events::{Event, EventSink, MemorySink, Rollout};
+pub use events::{Event, EventSink, MemorySink, Rollout, SinkMarks};
 pub use run_config::RunConfig;
 pub use soft_ac::SoftActorCritic;
 pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, record_rollout, train};

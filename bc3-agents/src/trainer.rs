@@ -2,6 +2,8 @@
 //! update, evaluate, emit events.
 
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use bc3_core::seeding::{self, Stream};
@@ -12,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::agent::Agent;
 use crate::bias::{BiasConfig, BiasError, EnvFactory, measure_agent_bias};
 use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
-use crate::events::{Event, EventSink, Rollout};
+use crate::events::{Event, EventSink, Rollout, SinkMarks};
 
 /// The loop's schedule (paper protocol: evaluate every 1000 steps over 10 episodes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,6 +113,23 @@ pub enum TrainError {
     /// A checkpoint could not be written.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The run's files could not be made durable before a checkpoint.
+    #[error("{message}. {}", describe_last_good(last_good))]
+    Sink {
+        /// What failed, naming the file.
+        message: String,
+        /// The newest checkpoint written before it (step, path).
+        last_good: Option<(u64, std::path::PathBuf)>,
+    },
+    /// A stop was requested ([`Trainer::set_stop_flag`], e.g. SIGTERM): the run stopped at a
+    /// step boundary after writing a checkpoint.
+    #[error("stopped at env step {step} on request; checkpoint written to {}", checkpoint.display())]
+    Interrupted {
+        /// Env steps done.
+        step: u64,
+        /// The checkpoint just written.
+        checkpoint: std::path::PathBuf,
+    },
 }
 
 fn describe_last_good(last_good: &Option<(u64, std::path::PathBuf)>) -> String {
@@ -201,6 +220,8 @@ pub struct Trainer<'a> {
     last_checkpoint: Option<(u64, std::path::PathBuf)>,
     /// Makes env copies for the bias rollouts.
     env_factory: Option<Box<EnvFactory<'a>>>,
+    /// Set from outside (a signal handler) to stop at the next step boundary.
+    stop: Option<Arc<AtomicBool>>,
 }
 
 impl<'a> Trainer<'a> {
@@ -238,6 +259,7 @@ impl<'a> Trainer<'a> {
             clock: (Instant::now(), 0),
             last_checkpoint: None,
             env_factory: None,
+            stop: None,
         }
     }
 
@@ -271,7 +293,19 @@ impl<'a> Trainer<'a> {
             clock: (Instant::now(), step),
             last_checkpoint: None,
             env_factory: None,
+            stop: None,
         })
+    }
+
+    /// A flag that, once set (e.g. by a SIGINT/SIGTERM/SIGUSR1 handler), makes
+    /// [`Trainer::run_with_checkpoints`] finish the current env step and its updates, write a
+    /// checkpoint and return [`TrainError::Interrupted`].
+    pub fn set_stop_flag(&mut self, flag: Arc<AtomicBool>) {
+        self.stop = Some(flag);
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
     }
 
     /// Gives the trainer a way to make copies of its env (same task, any seed): the bias
@@ -333,18 +367,31 @@ impl<'a> Trainer<'a> {
                 ..self.state.clone()
             },
             buffer: self.buffer.clone(),
+            outputs: Default::default(),
         }
     }
 
     /// Writes [`Trainer::checkpoint`] atomically to `path`.
     pub fn save(&mut self, path: &Path) -> Result<(), CheckpointError> {
-        self.checkpoint().save(path)?;
+        self.save_with_outputs(path, Default::default())
+    }
+
+    /// [`Trainer::save`] recording how far the run's files reached (see [`EventSink::sync`]).
+    fn save_with_outputs(&mut self, path: &Path, outputs: SinkMarks) -> Result<(), CheckpointError> {
+        Checkpoint {
+            outputs,
+            ..self.checkpoint()
+        }
+        .save(path)?;
         self.last_checkpoint = Some((self.state.step, path.to_owned()));
         Ok(())
     }
 
     /// Runs to `total_steps`, writing a checkpoint to `path` every `checkpoint_every` steps and
-    /// at the end, so that a killed or diverged run keeps its last good state.
+    /// at the end, so that a killed or diverged run keeps its last good state. Before each
+    /// checkpoint the sink makes its files durable; the checkpoint records their lengths.
+    /// When the stop flag is set, it checkpoints at the next step boundary and returns
+    /// [`TrainError::Interrupted`].
     pub fn run_with_checkpoints(&mut self, path: &Path, sink: &mut dyn EventSink) -> Result<(), TrainError> {
         let every = if self.config.checkpoint_every == 0 {
             self.config.total_steps
@@ -354,7 +401,17 @@ impl<'a> Trainer<'a> {
         while self.state.step < self.config.total_steps {
             let next = (self.state.step / every + 1) * every;
             self.run_until(next, sink)?;
-            self.save(path)?;
+            let outputs = sink.sync().map_err(|message| TrainError::Sink {
+                message,
+                last_good: self.last_checkpoint.clone(),
+            })?;
+            self.save_with_outputs(path, outputs)?;
+            if self.stop_requested() {
+                return Err(TrainError::Interrupted {
+                    step: self.state.step,
+                    checkpoint: path.to_owned(),
+                });
+            }
         }
         Ok(())
     }
@@ -363,7 +420,7 @@ impl<'a> Trainer<'a> {
     pub fn run_until(&mut self, until: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
         let until = until.min(self.config.total_steps);
         let space = self.env.action_space().clone();
-        while self.state.step < until {
+        while self.state.step < until && !self.stop_requested() {
             let step = self.state.step;
             let action: Vec<f32> = if step < self.config.learning_starts {
                 let rng = &mut self.state.warmup_rng;

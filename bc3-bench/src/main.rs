@@ -11,6 +11,7 @@ mod plot;
 mod replay;
 mod report;
 mod results;
+mod run_lock;
 mod sinks;
 mod sweep;
 mod train;
@@ -88,6 +89,18 @@ enum BenchCommand {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    let result = run(cli);
+    // A run or sweep stopped by a signal has checkpointed: say how to resume, exit 75.
+    if let Err(e) = &result
+        && let Some(stopped) = e.downcast_ref::<train::Stopped>()
+    {
+        eprintln!("{stopped}");
+        std::process::exit(train::EXIT_STOPPED);
+    }
+    result
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),

@@ -13,6 +13,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -210,18 +211,34 @@ fn slurm_script(
     Ok(format!(
         "#!/bin/bash\n\
          # {name}: {n} runs, one per array task (bc3-bench sweep --slurm). Submit: sbatch THIS_FILE\n\
+         # Preemption and time limits: SLURM sends USR1 {warn} s before the limit (--signal); the cell\n\
+         # checkpoints and exits 75, and the task requeues itself (--requeue + scontrol requeue), so it\n\
+         # resumes from its checkpoint. A preempted task is requeued by SLURM and resumes the same way.\n\
          #SBATCH --job-name={name}\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --cpus-per-task=1\n\
          #SBATCH --mem=8G\n\
          #SBATCH --time=48:00:00\n\
+         #SBATCH --signal=B:USR1@{warn}\n\
+         #SBATCH --requeue\n\
+         #SBATCH --open-mode=append\n\
          #SBATCH --output={logs}/slurm-%A_%a.out\n\
-         set -euo pipefail\n\
+         set -uo pipefail\n\
          mkdir -p {logs_q}\n\
          cd {cwd}\n\
-         exec {exe} sweep {sweep_file} --cell \"$SLURM_ARRAY_TASK_ID\" --out {out_q} --device {device}\n",
+         {exe} sweep {sweep_file} --cell \"$SLURM_ARRAY_TASK_ID\" --out {out_q} --device {device} &\n\
+         pid=$!\n\
+         trap 'kill -USR1 \"$pid\" 2>/dev/null' USR1 TERM\n\
+         wait \"$pid\"; status=$?\n\
+         # wait returns early when a trapped signal arrives: wait again for the cell's own status.\n\
+         while kill -0 \"$pid\" 2>/dev/null; do wait \"$pid\"; status=$?; done\n\
+         if [ \"$status\" = 75 ]; then\n\
+           scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n\
+         fi\n\
+         exit \"$status\"\n",
         name = sweep.name,
         last = n.saturating_sub(1),
+        warn = SLURM_WARN_SECONDS,
         logs = logs.display(),
         logs_q = quote(&logs),
         cwd = quote(&cwd),
@@ -230,6 +247,10 @@ fn slurm_script(
         out_q = quote(&abs(out)),
     ))
 }
+
+/// Seconds before the time limit at which SLURM sends USR1: room for the running update, a
+/// checkpoint of a 1M-transition buffer and a slow disk.
+const SLURM_WARN_SECONDS: u32 = 300;
 
 /// Runs the command.
 pub fn run(args: &SweepArgs) -> Result<()> {
@@ -249,6 +270,9 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     }
     if let Some(path) = &args.slurm {
         let script = slurm_script(&exe, &args.sweep, &sweep, cells.len(), &args.out, &args.device)?;
+        // SLURM opens each task's --output file before the script runs: its directory must exist.
+        let logs = args.out.join(&sweep.name).join("logs");
+        fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
         write_atomic(path, script.as_bytes())?;
         println!(
             "wrote {} ({} array tasks); submit with: sbatch {}",
@@ -258,6 +282,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         );
         return Ok(());
     }
+    let stop = crate::train::stop_on_signals()?;
     if let Some(i) = args.cell {
         let cell = cells
             .get(i)
@@ -266,10 +291,19 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             println!("cell {i} ({}) is finished", cell.run_dir.display());
             return Ok(());
         }
-        let status = Command::new(&exe)
+        // The cell's `train` writes to this process's output (the SLURM log).
+        let mut child = Command::new(&exe)
             .args(train_args(&sweep, cell, &args.out, &args.device))
-            .status()
+            .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
+        let status = wait_forwarding(&mut child, &stop)?;
+        if status.code() == Some(crate::train::EXIT_STOPPED) {
+            return Err(crate::train::Stopped(format!(
+                "cell {i} ({}) stopped by a signal after checkpointing; run the same command again to resume it",
+                cell.run_dir.display()
+            ))
+            .into());
+        }
         if !status.success() {
             bail!("cell {i} ({}) failed: {status}", cell.run_dir.display());
         }
@@ -289,8 +323,10 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     let mut queue = todo.into_iter();
     let mut running: Vec<(&Cell, Child)> = Vec::new();
     let mut failed: Vec<String> = Vec::new();
+    let mut stopped: Vec<String> = Vec::new();
+    let mut forwarded = false;
     loop {
-        while running.len() < args.jobs.max(1) {
+        while running.len() < args.jobs.max(1) && !stop.load(Ordering::SeqCst) {
             let Some(cell) = queue.next() else { break };
             let child = spawn(
                 &exe,
@@ -303,6 +339,13 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         if running.is_empty() {
             break;
         }
+        if stop.load(Ordering::SeqCst) && !forwarded {
+            // Each running cell checkpoints and stops; nothing new starts.
+            for (_, child) in &running {
+                terminate(child);
+            }
+            forwarded = true;
+        }
         std::thread::sleep(Duration::from_millis(100));
         let mut i = 0;
         while i < running.len() {
@@ -310,6 +353,9 @@ pub fn run(args: &SweepArgs) -> Result<()> {
                 let (cell, _) = running.swap_remove(i);
                 if status.success() {
                     println!("finished {}", cell.run_dir.display());
+                } else if status.code() == Some(crate::train::EXIT_STOPPED) {
+                    println!("stopped {} (checkpointed)", cell.run_dir.display());
+                    stopped.push(cell.run_dir.display().to_string());
                 } else {
                     let log = log_path(&args.out, &sweep, cell);
                     eprintln!("failed {} ({status}); see {}", cell.run_dir.display(), log.display());
@@ -327,5 +373,38 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             failed.join(", ")
         );
     }
+    if stop.load(Ordering::SeqCst) {
+        return Err(crate::train::Stopped(format!(
+            "sweep {} stopped by a signal ({} running cells checkpointed); run the same command again to resume",
+            sweep.name,
+            stopped.len()
+        ))
+        .into());
+    }
     Ok(())
+}
+
+/// Asks a cell's `train` to checkpoint and stop (SIGTERM).
+fn terminate(child: &Child) {
+    if let Ok(pid) = libc::pid_t::try_from(child.id()) {
+        // SAFETY: kill(2) on a PID we spawned and have not reaped yet; no memory is touched.
+        unsafe {
+            libc::kill(pid, libc::SIGTERM);
+        }
+    }
+}
+
+/// Waits for `child`, forwarding a stop request (SIGTERM) to it once `stop` is set.
+fn wait_forwarding(child: &mut Child, stop: &AtomicBool) -> Result<std::process::ExitStatus> {
+    let mut forwarded = false;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if stop.load(Ordering::SeqCst) && !forwarded {
+            terminate(child);
+            forwarded = true;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }

@@ -4,14 +4,41 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
 use anyhow::{Context, Result, bail};
-use bc3_agents::{AgentBuilder, Checkpoint, EventSink, RunConfig, Trainer};
+use bc3_agents::{AgentBuilder, Checkpoint, EventSink, RunConfig, TrainError, Trainer};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
 use crate::replay::write_atomic;
+use crate::run_lock::RunLock;
+use crate::sinks::files::truncate_to_marks;
 use crate::sinks::{FileSink, ProgressSink, RerunMode, RerunSink};
+
+/// Exit status of a `train` or `sweep` stopped by SIGINT, SIGTERM or SIGUSR1 after writing its
+/// checkpoint (BSD's EX_TEMPFAIL: "try again later"); the run resumes with `--resume`.
+pub const EXIT_STOPPED: i32 = 75;
+
+/// A run or sweep stopped on request, resumable; `main` exits with [`EXIT_STOPPED`].
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Stopped(pub String);
+
+/// A flag set by the first SIGINT, SIGTERM or SIGUSR1 (the trainer then checkpoints at the next
+/// step boundary and stops); a second SIGINT exits at once with status 130.
+pub fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
+    let flag = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register_conditional_shutdown(SIGINT, 130, Arc::clone(&flag))
+        .context("installing the SIGINT handler")?;
+    for signal in [SIGINT, SIGTERM, SIGUSR1] {
+        signal_hook::flag::register(signal, Arc::clone(&flag)).context("installing a signal handler")?;
+    }
+    Ok(flag)
+}
 
 /// Arguments of `train`.
 #[derive(Debug, Args)]
@@ -63,8 +90,7 @@ pub fn load_config(path: &Path, overrides: &[String]) -> Result<RunConfig> {
     let run: RunConfig = value
         .try_into()
         .with_context(|| format!("invalid config {} (with --set overrides)", path.display()))?;
-    run.agent
-        .validate()
+    run.validate()
         .map_err(|e| anyhow::anyhow!("invalid config {}: {e}", path.display()))?;
     Ok(run)
 }
@@ -105,12 +131,28 @@ impl EventSink for Fanout<'_> {
             sink.emit(event);
         }
     }
+
+    fn sync(&mut self) -> std::result::Result<bc3_agents::SinkMarks, String> {
+        let mut marks = bc3_agents::SinkMarks::new();
+        for sink in self.0.iter_mut() {
+            marks.extend(sink.sync()?);
+        }
+        Ok(marks)
+    }
 }
 
 /// Runs the command.
 pub fn run(args: &TrainArgs) -> Result<()> {
+    // The run directory's lock, taken before anything in it is read or written.
+    let mut lock: Option<RunLock> = None;
     let (run_dir, mut run) = match (&args.resume, &args.config) {
-        (Some(dir), _) => (dir.clone(), load_config(&dir.join("config.toml"), &[])?),
+        (Some(dir), _) => {
+            if !dir.is_dir() {
+                bail!("--resume {}: no such run directory", dir.display());
+            }
+            lock = Some(RunLock::acquire(dir)?);
+            (dir.clone(), load_config(&dir.join("config.toml"), &[])?)
+        }
         (None, Some(path)) => {
             let mut run = load_config(path, &args.overrides)?;
             if let Some(seed) = args.seed {
@@ -118,6 +160,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             }
             if let Some(steps) = args.steps {
                 run.trainer.total_steps = steps;
+            }
+            // Again with --seed/--steps applied, before the run directory exists.
+            for warning in run
+                .validate()
+                .map_err(|e| anyhow::anyhow!("invalid run ({} with the command-line overrides): {e}", path.display()))?
+            {
+                eprintln!("warning: {warning}");
             }
             let name = args.name.clone().unwrap_or_else(|| {
                 path.file_stem()
@@ -135,16 +184,25 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                         dir.display()
                     );
                 }
+                // Never replace a directory another process is writing.
+                let held = RunLock::acquire(&dir)?;
                 fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+                drop(held);
             }
             fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("creating {}", dir.display()))?;
-            write_atomic(&dir.join("config.toml"), toml::to_string_pretty(&run)?.as_bytes())?;
             (dir, run)
         }
         (None, None) => bail!("give a config file, or --resume RUN_DIR"),
     };
+    if lock.is_none() {
+        lock = Some(RunLock::acquire(&run_dir)?);
+        write_atomic(&run_dir.join("config.toml"), toml::to_string_pretty(&run)?.as_bytes())?;
+    }
+    let _lock = lock;
     if args.resume.is_some() && args.steps.is_some() {
         run.trainer.total_steps = args.steps.unwrap_or(run.trainer.total_steps);
+        run.validate()
+            .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.display()))?;
     }
     crate::sinks::rerun::check_mode(&args.rerun)?;
     let device = device_by_name(&args.device)?;
@@ -156,6 +214,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let checkpoint_path = run_dir.join("checkpoints").join("last.bc3");
     let mut trainer = if args.resume.is_some() {
         let checkpoint = Checkpoint::load(&checkpoint_path)?;
+        // Rows written after the checkpoint are written again from it: cut them first.
+        if !checkpoint.outputs.is_empty() {
+            truncate_to_marks(&run_dir, &checkpoint.outputs)?;
+        }
         let mut t = Trainer::resume(checkpoint, agent.as_mut(), env.as_mut(), eval_env.as_mut())?;
         t.set_total_steps(run.trainer.total_steps);
         eprintln!("resuming {} at step {}", run_dir.display(), t.step());
@@ -163,6 +225,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     } else {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
+    trainer.set_stop_flag(stop_on_signals()?);
     let env_id = run.env.clone();
     trainer.set_env_factory(Box::new(move || {
         make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
@@ -188,6 +251,14 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let recorded = rerun.take().map(|r| r.path().display().to_string());
     if let Some(p) = &progress {
         p.finish();
+    }
+    if let Err(TrainError::Interrupted { step, checkpoint }) = &result {
+        return Err(Stopped(format!(
+            "stopped by a signal at env step {step}; checkpoint written to {}; resume with: bc3-bench train --resume {}",
+            checkpoint.display(),
+            run_dir.display()
+        ))
+        .into());
     }
     result?;
     let summary = trainer.summary();
@@ -218,4 +289,43 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         recorded.map_or_else(String::new, |p| format!(" (Rerun recording {p})"))
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// A key of the run config (known or misspelt) and a value in any TOML shape or none.
+    fn override_item() -> impl Strategy<Value = String> {
+        let key = prop_oneof![
+            "(agent|trainer)\\.(members|batch_size|gamma|tau|actor_lr|critic_lr|hidden|target_rule|actor_rule|bagging|temperature|total_steps|learning_starts|buffer_capacity|eval_every|eval_episodes|seed|bias\\.pairs|bias\\.lanes)",
+            "agent\\.temperature\\.(alpha|initial|mode|target_entropy)",
+            "[a-z_.]{0,20}",
+            any::<String>(),
+        ];
+        let value = prop_oneof![
+            "-?[0-9]{1,6}(\\.[0-9]{0,3})?",
+            "\"?[a-z()0-9,.\\-]{0,12}\"?",
+            "\\[[0-9, \\-]{0,10}\\]",
+            "\\{ ?mode ?= ?\"[a-z]{0,8}\" ?\\}",
+            any::<String>(),
+        ];
+        (key, value, any::<bool>()).prop_map(|(k, v, eq)| if eq { format!("{k}={v}") } else { format!("{k}{v}") })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_set_override_loads_or_errors_never_panics(items in proptest::collection::vec(override_item(), 1..4)) {
+            let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/quick/bc3-pendulum.toml");
+            if let Err(e) = load_config(&config, &items) {
+                // Every refusal names the file and what is wrong.
+                let msg = format!("{e:#}");
+                prop_assert!(msg.contains("bc3-pendulum.toml") || msg.contains("--set"), "{}", msg);
+            }
+        }
+    }
 }

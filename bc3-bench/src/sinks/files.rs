@@ -94,14 +94,78 @@ impl FileSink {
     }
 }
 
+/// Every file the sink writes, in the order [`truncate_to_marks`] handles them.
+pub const RUN_FILES: [&str; 5] = ["metrics.csv", "episodes.csv", "eval.csv", "bias.csv", "bias-pairs.csv"];
+
+/// Cuts the run files in `dir` back to the lengths a checkpoint recorded (a file it does not
+/// name did not exist then and is removed), so that appending after a resume reproduces an
+/// uninterrupted run's files byte for byte. Refuses a file shorter than its mark: rows the
+/// checkpoint counts on are missing, and appending would leave a gap.
+pub fn truncate_to_marks(dir: &Path, marks: &bc3_agents::SinkMarks) -> Result<()> {
+    for name in RUN_FILES {
+        let path = dir.join(name);
+        match (marks.get(name), path.exists()) {
+            (Some(&len), true) => {
+                let file = OpenOptions::new()
+                    .write(true)
+                    .open(&path)
+                    .with_context(|| format!("opening {} to resume", path.display()))?;
+                let now = file.metadata()?.len();
+                anyhow::ensure!(
+                    now >= len,
+                    "{} holds {now} bytes but the checkpoint recorded {len}: rows written before the checkpoint \
+                     are missing, so the run cannot continue it consistently (start the run again with --force)",
+                    path.display()
+                );
+                file.set_len(len)
+                    .with_context(|| format!("truncating {}", path.display()))?;
+                file.sync_all()?;
+            }
+            (Some(&len), false) => anyhow::ensure!(
+                len == 0,
+                "{} is missing but the checkpoint recorded {len} bytes of it: start the run again with --force",
+                path.display()
+            ),
+            (None, true) => fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?,
+            (None, false) => {}
+        }
+    }
+    Ok(())
+}
+
 impl EventSink for FileSink {
     fn emit(&mut self, event: &Event) {
         if let Err(e) = self.write(event)
             && !self.failed
         {
             self.failed = true;
-            eprintln!("warning: writing the run's CSV files failed ({e}); training goes on");
+            eprintln!(
+                "warning: writing the run's CSV files in {} failed ({e}); training goes on until the next checkpoint",
+                self.dir.display()
+            );
         }
+    }
+
+    fn sync(&mut self) -> std::result::Result<bc3_agents::SinkMarks, String> {
+        let mut marks = bc3_agents::SinkMarks::new();
+        for (name, w) in [
+            ("metrics.csv", &mut self.metrics),
+            ("episodes.csv", &mut self.episodes),
+            ("eval.csv", &mut self.eval),
+        ] {
+            let path = self.dir.join(name);
+            let fail = |e: std::io::Error| format!("writing {} failed: {e}", path.display());
+            w.flush().map_err(fail)?;
+            w.get_ref().sync_data().map_err(fail)?;
+            marks.insert(name.to_owned(), w.get_ref().metadata().map_err(fail)?.len());
+        }
+        // The bias files are written (and synced) whole at each measurement.
+        for name in ["bias.csv", "bias-pairs.csv"] {
+            if let Ok(meta) = fs::metadata(self.dir.join(name)) {
+                marks.insert(name.to_owned(), meta.len());
+            }
+        }
+        Ok(marks)
     }
 }
 
