@@ -1,7 +1,7 @@
 //! Full resume state, written atomically: networks, targets, optimiser moments, temperature,
 //! replay buffer, every RNG stream, counters, the env's simulator state and the config.
 //!
-//! File layout: `BC3CKPT2` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
+//! File layout: `BC3CKPT3` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
 //! then the bincode payload. A truncated or corrupted file is refused before anything loads.
 
 use std::collections::BTreeMap;
@@ -21,7 +21,10 @@ use serde::{Deserialize, Serialize};
 use crate::config::AgentConfig;
 use crate::trainer::TrainerConfig;
 
-const MAGIC: &[u8; 8] = b"BC3CKPT2";
+const MAGIC: &[u8; 8] = b"BC3CKPT3";
+/// Format 2: today's seeding, but no record of the run files' lengths ([`Checkpoint::outputs`]);
+/// it still loads, with no marks (a resume from it does not cut the files back).
+const MAGIC_V2: &[u8; 8] = b"BC3CKPT2";
 /// The format before every stream was derived through `bc3_core::seeding`: refused, because
 /// its saved RNG states and the new reset seeds would mix two seeding schemes in one run.
 const MAGIC_V1: &[u8; 8] = b"BC3CKPT1";
@@ -213,6 +216,16 @@ pub struct Checkpoint {
     pub outputs: crate::events::SinkMarks,
 }
 
+/// The payload of format 2: [`Checkpoint`] without `outputs`.
+#[derive(Deserialize)]
+struct CheckpointV2 {
+    env: String,
+    trainer: TrainerConfig,
+    agent: AgentState,
+    state: LoopState,
+    buffer: ReplayBuffer,
+}
+
 impl Checkpoint {
     /// Writes the checkpoint to `path` atomically: a temporary file in the same directory,
     /// flushed to disk, then renamed over `path`. A crash leaves the previous file intact.
@@ -266,7 +279,8 @@ impl Checkpoint {
                 path.display()
             )));
         }
-        if bytes.len() < 20 || &bytes[..8] != MAGIC {
+        let v2 = bytes.len() >= 8 && &bytes[..8] == MAGIC_V2;
+        if bytes.len() < 20 || (&bytes[..8] != MAGIC && !v2) {
             return Err(corrupt("no bc3 checkpoint header".into()));
         }
         let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
@@ -280,6 +294,18 @@ impl Checkpoint {
         }
         if crc32fast::hash(payload) != crc {
             return Err(corrupt("checksum mismatch".into()));
+        }
+        if v2 {
+            let old: CheckpointV2 =
+                bincode::deserialize(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))?;
+            return Ok(Checkpoint {
+                env: old.env,
+                trainer: old.trainer,
+                agent: old.agent,
+                state: old.state,
+                buffer: old.buffer,
+                outputs: Default::default(),
+            });
         }
         bincode::deserialize(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))
     }
