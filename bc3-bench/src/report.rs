@@ -146,49 +146,69 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
     md.push('\n');
 }
 
-/// Figure 1's claims: DDPG over-, SAC under-estimates, BC3 is closest, at the last common
-/// bias step, for the plain and the soft return.
+/// Figure 1's claims: DDPG over-, SAC under-estimates, BC3 is closest, at the last bias step
+/// common to the runs involved, for the plain and the soft return. A claim whose algorithms have
+/// no runs yet says so.
 fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
+    type Row = crate::results::BiasRow;
     let find = |name: &str| groups.iter().find(|(a, _)| a == name).map(|(_, rs)| rs.as_slice());
-    let (Some(ddpg), Some(sac), Some(bc3)) = (find("ddpg"), find("sac"), find("bc3")) else {
-        md.push_str("(Figure 1's claims need ddpg, sac and bc3 runs.)\n\n");
-        return;
+    let last_step = |sets: &[&[&RunResults]]| {
+        let all: Vec<&RunResults> = sets.iter().flat_map(|s| s.iter().copied()).collect();
+        common_bias_steps(&all).last().copied()
     };
-    let mut all: Vec<&RunResults> = ddpg.iter().chain(sac).chain(bc3).copied().collect();
-    all.dedup_by_key(|r| (r.algo.clone(), r.seed));
-    let Some(&step) = common_bias_steps(&all).last() else {
-        md.push_str("(no bias step common to all runs yet)\n\n");
-        return;
-    };
+    let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<f64>>();
     for (which, f) in [
-        (
-            "plain return",
-            (|b: &crate::results::BiasRow| b.bias) as fn(&crate::results::BiasRow) -> f64,
-        ),
-        ("soft return", |b: &crate::results::BiasRow| b.soft_bias),
+        ("plain return", (|b: &Row| b.bias) as fn(&Row) -> f64),
+        ("soft return", |b: &Row| b.soft_bias),
     ] {
-        let (d, s, b) = (at_step(ddpg, step, f), at_step(sac, step, f), at_step(bc3, step, f));
-        let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<f64>>();
-        let closest_vs = |other: &[f64]| {
-            diff_ci(&abs(other), &abs(&b)).map_or("too short to tell (needs 2 seeds)", |c| verdict(c, true))
-        };
-        let _ = writeln!(
-            md,
-            "- Against the {which}, at env step {step}:\n  \
-             - \"DDPG overestimates\": bias {} → **{}**;\n  \
-             - \"SAC underestimates\": bias {} → **{}**;\n  \
-             - \"BC3 is closest to the true value\": |bias| BC3 {} vs SAC {} → **{}**, vs DDPG {} → **{}** \
-             (Welch 95% CI of the difference of |bias|).",
-            fmt_ci(ci(&d), 1),
-            verdict(ci(&d), true),
-            fmt_ci(ci(&s), 1),
-            verdict(ci(&s), false),
-            fmt_ci(ci(&abs(&b)), 1),
-            fmt_ci(ci(&abs(&s)), 1),
-            closest_vs(&s),
-            fmt_ci(ci(&abs(&d)), 1),
-            closest_vs(&d),
-        );
+        let _ = writeln!(md, "- Against the {which}:");
+        for (algo, claim, over) in [
+            ("ddpg", "DDPG overestimates", true),
+            ("sac", "SAC underestimates", false),
+        ] {
+            match find(algo).and_then(|rs| last_step(&[rs]).map(|s| (rs, s))) {
+                Some((rs, step)) => {
+                    let b = ci(&at_step(rs, step, f));
+                    let _ = writeln!(
+                        md,
+                        "  - \"{claim}\": bias at step {step} {} (n = {}) → **{}**;",
+                        fmt_ci(b, 1),
+                        rs.len(),
+                        verdict(b, over)
+                    );
+                }
+                None => {
+                    let _ = writeln!(md, "  - \"{claim}\": no {algo} bias measurements yet;");
+                }
+            }
+        }
+        let bc3 = find("bc3");
+        for other in ["sac", "ddpg"] {
+            let line = match (bc3, find(other)) {
+                (Some(b), Some(o)) => match last_step(&[b, o]) {
+                    Some(step) => {
+                        let (bb, oo) = (abs(&at_step(b, step, f)), abs(&at_step(o, step, f)));
+                        let v =
+                            diff_ci(&oo, &bb).map_or("too short to tell (needs 2 seeds of each)", |c| verdict(c, true));
+                        format!(
+                            "|bias| at step {step}: BC3 {} (n = {}) vs {other} {} (n = {}) → **{v}** (Welch 95% CI of the difference)",
+                            fmt_ci(ci(&bb), 1),
+                            bb.len(),
+                            fmt_ci(ci(&oo), 1),
+                            oo.len()
+                        )
+                    }
+                    None => "no bias step common to both yet".into(),
+                },
+                (None, _) => "no bc3 runs yet".into(),
+                (_, None) => format!("no {other} runs yet"),
+            };
+            let _ = writeln!(
+                md,
+                "  - \"BC3 is closer to the true value than {}\": {line};",
+                other.to_uppercase()
+            );
+        }
     }
     md.push('\n');
 }
@@ -196,6 +216,7 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
 /// "BC3 learns at least as well": BC3's final return against every other algorithm's.
 fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: &str) {
     let Some((_, bc3)) = groups.iter().find(|(a, _)| a.starts_with("bc3")) else {
+        let _ = writeln!(md, "- \"{claim}\": no BC3 runs yet.\n");
         return;
     };
     let b: Vec<f64> = bc3.iter().filter_map(|r| final_return(r)).collect();
@@ -221,6 +242,44 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
     md.push('\n');
 }
 
+/// The cells of `configs/sweeps/results/NAME.toml` with no finished run here, if that sweep
+/// file exists (run from the checkout's root).
+fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
+    let path = Path::new("configs/sweeps/results").join(format!("{name}.toml"));
+    let sweep: toml::Table = toml::from_str(&std::fs::read_to_string(&path).ok()?).ok()?;
+    let seeds: Vec<u64> = sweep
+        .get("seeds")?
+        .as_array()?
+        .iter()
+        .filter_map(|v| v.as_integer().and_then(|i| u64::try_from(i).ok()))
+        .collect();
+    let mut missing = Vec::new();
+    let mut expected = 0;
+    for config in sweep.get("configs")?.as_array()? {
+        let config: toml::Table =
+            toml::from_str(&std::fs::read_to_string(path.parent()?.join(config.as_str()?)).ok()?).ok()?;
+        let algo = config.get("agent")?.get("name")?.as_str()?.to_owned();
+        let env = config.get("env")?.as_str()?.to_owned();
+        for &seed in &seeds {
+            expected += 1;
+            if !runs.iter().any(|r| r.algo == algo && r.env == env && r.seed == seed) {
+                missing.push(format!("{algo}-{env}-s{seed}"));
+            }
+        }
+    }
+    Some(if missing.is_empty() {
+        format!("All {expected} cells of `{}` are in.", path.display())
+    } else {
+        format!(
+            "**Incomplete:** {} of the {expected} cells of `{}` have finished; not yet run or cut off: {}. \
+             Verdicts below use only the finished cells.",
+            expected - missing.len(),
+            path.display(),
+            missing.join(", ")
+        )
+    })
+}
+
 /// One experiment's section.
 fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, page_dir: &Path) -> Result<()> {
     let stem = fig_dir.join(name);
@@ -241,6 +300,9 @@ fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, pag
         e
     };
     let _ = writeln!(md, "## {name} ({})\n", envs.join(", "));
+    if let Some(missing) = missing_cells(name, runs) {
+        let _ = writeln!(md, "{missing}\n");
+    }
     let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
     returns_table(md, &groups);
     if runs.iter().any(|r| !r.bias.is_empty()) {
