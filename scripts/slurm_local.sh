@@ -14,8 +14,13 @@ conf="$dir/slurm.conf"
 say() { echo "slurm_local: $*" >&2; }
 
 stop() {
-  for pidfile in "$dir/slurmd.pid" "$dir/slurmctld.pid"; do
-    [ -f "$pidfile" ] && kill "$(cat "$pidfile")" 2>/dev/null || true
+  # Only our daemons: a stale pid file may name a recycled PID.
+  for name in slurmd slurmctld; do
+    pidfile="$dir/$name.pid"
+    [ -f "$pidfile" ] || continue
+    pid="$(cat "$pidfile")"
+    if [ "$(cat "/proc/$pid/comm" 2>/dev/null)" = "$name" ]; then kill "$pid" 2>/dev/null || true; fi
+    rm -f "$pidfile"
   done
   sleep 1
 }
