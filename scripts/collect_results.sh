@@ -5,6 +5,7 @@
 # regenerates docs/results.md and its figures from everything under results/.
 #
 #   scripts/collect_results.sh fig1-walker2d fig3-hopper controlled-table1-hopper
+#   BC3_BIN=target/release/bc3-bench scripts/collect_results.sh ...   (no cargo step)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -23,4 +24,9 @@ for sweep in "$@"; do
     echo "collected $dest"
   done
 done
-scripts/run.sh report results --out docs/results.md
+# BC3_BIN=path/to/bc3-bench skips the build step (a release binary of this checkout).
+if [ -n "${BC3_BIN:-}" ]; then
+  "$BC3_BIN" report results --out docs/results.md
+else
+  scripts/run.sh report results --out docs/results.md
+fi
