@@ -142,17 +142,22 @@ fn collect_dirs(dir: &Path, out: &mut Vec<PathBuf>, depth: usize) -> Result<()> 
     Ok(())
 }
 
-/// A quantity averaged over seeds at the env steps every seed has: `(step, mean, std)`, std
-/// over seeds with ddof 0 (zero for one seed).
-pub fn mean_std_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
+/// Every seed's value at each env step that every seed has, in step order.
+fn common_steps(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, Vec<f64>)> {
     let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for curve in curves {
         for &(step, v) in curve {
             at.entry(step).or_default().push(v);
         }
     }
-    at.into_iter()
-        .filter(|(_, vs)| vs.len() == curves.len())
+    at.into_iter().filter(|(_, vs)| vs.len() == curves.len()).collect()
+}
+
+/// A quantity averaged over seeds at the env steps every seed has: `(step, mean, std)`, std
+/// over seeds with ddof 0 (zero for one seed).
+pub fn mean_std_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
+    common_steps(curves)
+        .into_iter()
         .map(|(step, vs)| {
             let n = vs.len() as f64;
             let mean = vs.iter().sum::<f64>() / n;
@@ -186,14 +191,8 @@ pub fn ci95_half_width(values: &[f64]) -> f64 {
 /// A quantity averaged over seeds at the env steps every seed has, with the 95% confidence
 /// interval of that mean: `(step, mean, half-width)`.
 pub fn mean_ci95_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
-    let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-    for curve in curves {
-        for &(step, v) in curve {
-            at.entry(step).or_default().push(v);
-        }
-    }
-    at.into_iter()
-        .filter(|(_, vs)| vs.len() == curves.len())
+    common_steps(curves)
+        .into_iter()
         .map(|(step, vs)| (step, vs.iter().sum::<f64>() / vs.len() as f64, ci95_half_width(&vs)))
         .collect()
 }
