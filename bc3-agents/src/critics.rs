@@ -1,6 +1,7 @@
 //! The critic side both families share: the online ensemble, its target copy, its optimiser,
 //! the two aggregation rules and the sampling/noise streams, with the update steps on them.
 
+use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{
     Aggregate, AggregateCtx, BaggingMode, Batch, CriticEnsemble, CriticEnsembleConfig, ReplayBuffer,
@@ -16,9 +17,10 @@ use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer
 use crate::config::{ActorBatch, AgentConfig};
 use crate::critic::{critic_batch_obs, critic_loss, critic_values, scalar, target_values};
 
-/// Adam with torch's epsilon (burn's default is 1e-5).
+/// Adam with torch's epsilon (burn's default is 1e-5), fused in place on Flex (same bits as
+/// burn's Adam, see [`bc3_core::FusedAdam`]).
 pub(crate) fn adam() -> ModuleOptimizer {
-    burn::optim::AdamConfig::new().with_epsilon(1e-8).init()
+    bc3_core::FusedAdam::new(1e-8).init()
 }
 
 /// K critics, their Polyak target, and everything random about sampling them.
@@ -104,11 +106,15 @@ impl Critics {
 
     /// One Adam step of every member towards `y`; returns (loss per member, mean estimate).
     pub fn regress(&mut self, batch: &Batch, y: Tensor<1>, lr: f64) -> (f64, f64) {
-        let q = critic_values(&self.online, batch);
-        let q_mean = scalar(q.clone().without_autodiff().mean());
-        let loss = critic_loss(q, y, batch);
-        let loss_value = scalar(loss.clone().without_autodiff()) / batch.members as f64;
-        let grads = GradientsParams::from_grads(loss.backward(), &self.online);
+        let (loss_value, q_mean, grads) = timed(Phase::CriticForwardBackward, || {
+            let q = critic_values(&self.online, batch);
+            let q_mean = scalar(q.clone().without_autodiff().mean());
+            let loss = critic_loss(q, y, batch);
+            let loss_value = scalar(loss.clone().without_autodiff()) / batch.members as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &self.online);
+            (loss_value, q_mean, grads)
+        });
+        let _t = time(Phase::Optimiser);
         self.online = self.opt.step(lr, self.online.clone(), grads);
         (loss_value, q_mean)
     }
@@ -136,6 +142,7 @@ impl Critics {
         match which {
             ActorBatch::Critic => critic_batch_obs(batch),
             ActorBatch::Fresh => {
+                let _t = time(Phase::BufferSample);
                 buffer
                     .sample(BaggingMode::Shared, 1, batch.batch, &mut self.sample_rng, device)
                     .obs
@@ -145,6 +152,7 @@ impl Critics {
 
     /// `target <- (1 - tau) target + tau online`.
     pub fn update_target(&mut self, tau: f64) {
+        let _t = time(Phase::TargetUpdate);
         self.target = soft_update(self.target.clone(), &self.online, tau);
     }
 

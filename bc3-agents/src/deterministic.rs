@@ -6,6 +6,7 @@
 //! 2. every `policy_delay` updates: actor maximises `agg_k Q_k(s, mu(s))` (TD3: Q_1), then
 //!    Polyak for actor and critic targets.
 
+use bc3_core::phase::{Phase, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
 use burn::module::Module;
@@ -111,17 +112,21 @@ impl Agent for DeterministicActorCritic {
         let inner = self.device.clone().inner();
 
         // 1. Critics, with target-policy smoothing (TD3) on the target actor's actions.
-        let batch = buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device);
-        let rows = batch.obs.dims()[0];
-        let mut y_next = normalized(&self.actor_target, batch.next_obs.clone().without_autodiff());
-        if c.target_noise > 0.0 {
-            let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, c.target_noise, &inner)
-                .clamp(-c.target_noise_clip, c.target_noise_clip);
-            y_next = (y_next + eps).clamp(-1.0, 1.0);
-        }
-        let next_actions = self.actor_target.scaling.apply(y_next);
-        let q_next = self.critics.target_values(&batch, next_actions);
-        let y = batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma;
+        let batch = timed(Phase::BufferSample, || {
+            buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device)
+        });
+        let y = timed(Phase::TargetValues, || {
+            let rows = batch.obs.dims()[0];
+            let mut y_next = normalized(&self.actor_target, batch.next_obs.clone().without_autodiff());
+            if c.target_noise > 0.0 {
+                let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, c.target_noise, &inner)
+                    .clamp(-c.target_noise_clip, c.target_noise_clip);
+                y_next = (y_next + eps).clamp(-1.0, 1.0);
+            }
+            let next_actions = self.actor_target.scaling.apply(y_next);
+            let q_next = self.critics.target_values(&batch, next_actions);
+            batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma
+        });
         let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
         self.updates += 1;
 
@@ -129,16 +134,22 @@ impl Agent for DeterministicActorCritic {
         let mut actor_loss_value = None;
         if self.updates.is_multiple_of(c.policy_delay as u64) {
             let obs = self.critics.actor_obs(c.actor_batch, &batch, buffer, &self.device);
-            let actor_loss = self
-                .critics
-                .actor_value(obs.clone(), self.actor.forward(obs))
-                .mean()
-                .neg();
-            actor_loss_value = Some(scalar(actor_loss.clone().without_autodiff()));
-            let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-            self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
-            self.actor_eval = self.actor.valid();
-            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, c.tau);
+            let grads = timed(Phase::ActorForwardBackward, || {
+                let actor_loss = self
+                    .critics
+                    .actor_value(obs.clone(), self.actor.forward(obs))
+                    .mean()
+                    .neg();
+                actor_loss_value = Some(scalar(actor_loss.clone().without_autodiff()));
+                GradientsParams::from_grads(actor_loss.backward(), &self.actor)
+            });
+            timed(Phase::Optimiser, || {
+                self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+            });
+            timed(Phase::TargetUpdate, || {
+                self.actor_eval = self.actor.valid();
+                self.actor_target = soft_update(self.actor_target.clone(), &self.actor, c.tau);
+            });
             self.critics.update_target(c.tau);
         }
 

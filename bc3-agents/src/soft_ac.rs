@@ -7,6 +7,7 @@
 //! 3. temperature (if learned): `-log_alpha (log pi + target_entropy)`;
 //! 4. targets: Polyak towards the critics.
 
+use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, ReplayBuffer, SquashedGaussianActor};
 use burn::module::{Module, Param};
@@ -136,35 +137,53 @@ impl Agent for SoftActorCritic {
         let inner = self.device.clone().inner();
 
         // 1. Critics: bagged mini-batches, target without autodiff.
-        let batch = buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device);
-        let rows = batch.obs.dims()[0];
-        let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, 1.0, &inner);
-        let y = self.critics.soft_target(&self.actor_eval, &batch, eps, alpha, gamma);
+        let batch = timed(Phase::BufferSample, || {
+            buffer.sample(c.bagging, k, n, &mut self.critics.sample_rng, &self.device)
+        });
+        let y = timed(Phase::TargetValues, || {
+            let rows = batch.obs.dims()[0];
+            let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, 1.0, &inner);
+            self.critics.soft_target(&self.actor_eval, &batch, eps, alpha, gamma)
+        });
         let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
 
         // 2. Actor on the critic batch's rows or a fresh one (`actor_batch`); the critics are
         //    frozen (no weight gradients).
         let obs = self.critics.actor_obs(c.actor_batch, &batch, buffer, &self.device);
-        let eps = normal(&mut self.critics.noise_rng, n, self.act_dim, 1.0, &self.device);
-        let pi = self.actor.sample(obs.clone(), eps);
-        let v = self.critics.actor_value(obs, pi.action);
-        let log_prob = pi.log_prob;
-        let actor_loss = (log_prob.clone() * alpha - v).mean();
-        let actor_loss_value = scalar(actor_loss.clone().without_autodiff());
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
-        self.actor_eval = self.actor.valid();
-        let mean_log_prob = scalar(log_prob.clone().without_autodiff().mean());
+        let (log_prob, actor_loss_value, grads) = timed(Phase::ActorForwardBackward, || {
+            let eps = normal(&mut self.critics.noise_rng, n, self.act_dim, 1.0, &self.device);
+            let pi = self.actor.sample(obs.clone(), eps);
+            let v = self.critics.actor_value(obs, pi.action);
+            let log_prob = pi.log_prob;
+            let actor_loss = (log_prob.clone() * alpha - v).mean();
+            let actor_loss_value = scalar(actor_loss.clone().without_autodiff());
+            let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+            (log_prob, actor_loss_value, grads)
+        });
+        timed(Phase::Optimiser, || {
+            self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+        });
+        timed(Phase::TargetUpdate, || self.actor_eval = self.actor.valid());
 
         // 3. Temperature.
-        let alpha_loss = self.alpha_opt.as_mut().map(|opt| {
-            let target = log_prob.without_autodiff().detach() + self.target_entropy;
-            let loss = (self.log_alpha.value.val() * target.autodiff()).mean().neg();
-            let value = scalar(loss.clone().without_autodiff());
-            let grads = GradientsParams::from_grads(loss.backward(), &self.log_alpha);
-            self.log_alpha = opt.step(c.alpha_lr, self.log_alpha.clone(), grads);
-            value
+        let (mean_log_prob, alpha_grads) = timed(Phase::Temperature, || {
+            let mean_log_prob = scalar(log_prob.clone().without_autodiff().mean());
+            let grads = self.alpha_opt.is_some().then(|| {
+                let target = log_prob.without_autodiff().detach() + self.target_entropy;
+                let loss = (self.log_alpha.value.val() * target.autodiff()).mean().neg();
+                let value = scalar(loss.clone().without_autodiff());
+                (value, GradientsParams::from_grads(loss.backward(), &self.log_alpha))
+            });
+            (mean_log_prob, grads)
         });
+        let alpha_loss = match (self.alpha_opt.as_mut(), alpha_grads) {
+            (Some(opt), Some((value, grads))) => {
+                let _t = time(Phase::Optimiser);
+                self.log_alpha = opt.step(c.alpha_lr, self.log_alpha.clone(), grads);
+                Some(value)
+            }
+            _ => None,
+        };
 
         // 4. Target critics.
         self.critics.update_target(c.tau);

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{Env, EnvError, ReplayBuffer, Transition};
 use rand::Rng;
@@ -431,37 +432,41 @@ impl<'a> Trainer<'a> {
                     .map(|(l, h)| rng.random_range(*l..=*h) as f32)
                     .collect()
             } else {
-                self.agent.act(&self.state.obs, true)
+                timed(Phase::Act, || self.agent.act(&self.state.obs, true))
             };
-            let pre_state = self.buffer.keeps_states().then(|| self.env.snapshot());
-            let s = self
-                .env
-                .step(&action)
-                .map_err(|source| TrainError::Env { step, source })?;
+            let pre_state = timed(Phase::BufferPush, || {
+                self.buffer.keeps_states().then(|| self.env.snapshot())
+            });
+            let s =
+                timed(Phase::EnvStep, || self.env.step(&action)).map_err(|source| TrainError::Env { step, source })?;
             // Only termination stops bootstrapping: a time-limit truncation stores terminated = false.
-            self.buffer.push(Transition {
-                obs: &self.state.obs,
-                action: &action,
-                reward: s.reward,
-                next_obs: &s.obs,
-                terminated: s.terminated,
-                state: pre_state.as_ref(),
+            timed(Phase::BufferPush, || {
+                self.buffer.push(Transition {
+                    obs: &self.state.obs,
+                    action: &action,
+                    reward: s.reward,
+                    next_obs: &s.obs,
+                    terminated: s.terminated,
+                    state: pre_state.as_ref(),
+                })
             });
             self.state.episode_return += s.reward;
             self.state.episode_len += 1;
             self.state.step += 1;
             let step = self.state.step;
             if s.done() {
-                sink.emit(&Event::Episode {
-                    step,
-                    ret: self.state.episode_return,
-                    len: self.state.episode_len,
+                timed(Phase::Sinks, || {
+                    sink.emit(&Event::Episode {
+                        step,
+                        ret: self.state.episode_return,
+                        len: self.state.episode_len,
+                    })
                 });
                 (self.state.episode_return, self.state.episode_len) = (0.0, 0);
                 // Every reset is its own stream (run seed, episode index), so a resumed run needs
                 // no hidden env RNG state and no two runs share a start state.
                 let reset = seeding::derive(self.config.seed, Stream::TrainReset, self.state.episodes);
-                self.state.obs = self.env.reset(Some(reset));
+                self.state.obs = timed(Phase::EnvStep, || self.env.reset(Some(reset)));
                 self.state.episodes += 1;
             } else {
                 self.state.obs = s.obs;
@@ -479,6 +484,7 @@ impl<'a> Trainer<'a> {
                             last_good: self.last_checkpoint.clone(),
                         });
                     }
+                    let _t = time(Phase::Sinks);
                     sink.emit(&Event::Update {
                         step,
                         update: self.agent.updates(),
@@ -488,9 +494,11 @@ impl<'a> Trainer<'a> {
             }
 
             if self.config.eval_every > 0 && step.is_multiple_of(self.config.eval_every) {
-                let (mean, std, returns) =
+                let (mean, std, returns) = timed(Phase::Evaluation, || {
                     evaluate(self.agent, self.eval_env, self.config.eval_episodes, self.config.seed)
-                        .map_err(|source| TrainError::Env { step, source })?;
+                })
+                .map_err(|source| TrainError::Env { step, source })?;
+                let _t = time(Phase::Sinks);
                 self.state.evaluations.push((step, mean));
                 sink.emit(&Event::Evaluation {
                     step,
@@ -506,6 +514,7 @@ impl<'a> Trainer<'a> {
                 self.clock = (Instant::now(), step);
             }
             if self.config.video_every > 0 && step.is_multiple_of(self.config.video_every) {
+                let _t = time(Phase::Periodic);
                 let rollout = record_rollout(
                     self.agent,
                     self.eval_env,
@@ -515,6 +524,7 @@ impl<'a> Trainer<'a> {
                 sink.emit(&Event::Rollout { step, rollout });
             }
             if self.config.bias_every > 0 && step.is_multiple_of(self.config.bias_every) {
+                let _t = time(Phase::Periodic);
                 let report = self.measure_bias()?;
                 sink.emit(&Event::Bias { step, report });
             }

@@ -1,8 +1,9 @@
 //! `bc3-bench`: the command users run: `train`, `eval`, `bias`, `sweep`, `plot`, `report`, `demo`,
-//! `replay`, and the speed benchmarks `bench env | ensemble | update`.
+//! `replay`, and the speed benchmarks `bench env | ensemble | update | train`.
 
 mod bench_ensemble;
 mod bench_env;
+mod bench_train;
 mod bench_update;
 mod bias_cmd;
 mod demo;
@@ -85,6 +86,9 @@ enum BenchCommand {
     Ensemble(bench_ensemble::BenchEnsembleArgs),
     /// One full SAC / BC3 gradient update, with 1 and 2 threads.
     Update(bench_update::BenchUpdateArgs),
+    /// Learning-phase env steps/s of real `train` runs (SAC, BC3, TD3, DDPG presets) with the
+    /// per-phase breakdown and the evaluation protocol's cost, at 1 and 2 threads.
+    Train(bench_train::BenchTrainArgs),
 }
 
 fn main() -> Result<()> {
@@ -125,5 +129,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench {
             what: BenchCommand::Update(args),
         } => bench_update::run(&args),
+        Command::Bench {
+            what: BenchCommand::Train(args),
+        } => bench_train::run(&args),
     }
 }

@@ -28,7 +28,7 @@ use crate::train::load_config;
 pub struct SweepArgs {
     /// Sweep TOML (e.g. configs/sweeps/fig3-low-dim.toml).
     sweep: PathBuf,
-    /// Runs this many cells at once (each is one single-threaded process).
+    /// Runs this many cells at once, each with an equal share of the cores (`--threads`).
     #[arg(long, default_value_t = 1)]
     jobs: usize,
     /// Writes a SLURM array script to FILE instead of running anything.
@@ -147,7 +147,8 @@ pub fn load_sweep(path: &Path, out: &Path) -> Result<(SweepConfig, Vec<Cell>)> {
 }
 
 /// The `train` command line of one cell (resuming it when it has a checkpoint).
-fn train_args(sweep: &SweepConfig, cell: &Cell, out: &Path, device: &str) -> Vec<String> {
+/// `threads`: the cell's share of the cores (0: all of them, e.g. a SLURM allocation's).
+fn train_args(sweep: &SweepConfig, cell: &Cell, out: &Path, device: &str, threads: usize) -> Vec<String> {
     let mut args: Vec<String> = vec!["train".into()];
     match cell.state() {
         CellState::Resumable => {
@@ -171,7 +172,13 @@ fn train_args(sweep: &SweepConfig, cell: &Cell, out: &Path, device: &str) -> Vec
             }
         }
     }
-    args.extend(["--device".into(), device.to_owned(), "--quiet".into()]);
+    args.extend([
+        "--device".into(),
+        device.to_owned(),
+        "--threads".into(),
+        threads.to_string(),
+        "--quiet".into(),
+    ]);
     args
 }
 
@@ -293,7 +300,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         }
         // The cell's `train` writes to this process's output (the SLURM log).
         let mut child = Command::new(&exe)
-            .args(train_args(&sweep, cell, &args.out, &args.device))
+            .args(train_args(&sweep, cell, &args.out, &args.device, 0))
             .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
         let status = wait_forwarding(&mut child, &stop)?;
@@ -311,13 +318,16 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     }
 
     let todo: Vec<&Cell> = cells.iter().filter(|c| c.state() != CellState::Finished).collect();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads_per_job = (cores / args.jobs.max(1)).max(1);
     println!(
-        "sweep {}: {} cells, {} finished, {} to run with {} jobs (logs in {})",
+        "sweep {}: {} cells, {} finished, {} to run with {} jobs of {} threads (logs in {})",
         sweep.name,
         cells.len(),
         cells.len() - todo.len(),
         todo.len(),
         args.jobs.max(1),
+        threads_per_job,
         args.out.join(&sweep.name).join("logs").display()
     );
     let mut queue = todo.into_iter();
@@ -330,7 +340,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             let Some(cell) = queue.next() else { break };
             let child = spawn(
                 &exe,
-                &train_args(&sweep, cell, &args.out, &args.device),
+                &train_args(&sweep, cell, &args.out, &args.device, threads_per_job),
                 &log_path(&args.out, &sweep, cell),
             )?;
             println!("started {}", cell.run_dir.display());

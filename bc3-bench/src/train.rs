@@ -66,6 +66,10 @@ pub struct TrainArgs {
     /// Backend: flex or ndarray.
     #[arg(long, default_value = "flex")]
     device: String,
+    /// Worker threads for the network products, optimiser and bias rollouts (0: one per core).
+    /// A given thread count always gives the same results.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
     /// Rerun: `save` (default: the run directory's run.rrd), `spawn` (also start a viewer),
     /// `connect[=URL]` (also stream to a running viewer), or `off`. Every mode but `off`
     /// writes run.rrd.
@@ -143,6 +147,29 @@ impl EventSink for Fanout<'_> {
 
 /// Runs the command.
 pub fn run(args: &TrainArgs) -> Result<()> {
+    with_threads(args.threads, || run_in_pool(args))
+}
+
+/// Runs `f` inside a rayon pool of `threads` workers (0: one per core), the pool every
+/// parallel part of a run (products, Adam, Polyak, bias rollouts) uses.
+pub fn with_threads<T>(threads: usize, f: impl FnOnce() -> Result<T> + Send) -> Result<T>
+where
+    T: Send,
+{
+    let threads = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("bc3-worker-{i}"))
+        .build()
+        .context("starting the worker threads")?
+        .install(f)
+}
+
+fn run_in_pool(args: &TrainArgs) -> Result<()> {
     // The run directory's lock, taken before anything in it is read or written.
     let mut lock: Option<RunLock> = None;
     let (run_dir, mut run) = match (&args.resume, &args.config) {

@@ -8,8 +8,8 @@
 //! with PyTorch. MKL is loaded at run time (no link-time dependency: a build without it works
 //! everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from `.deps/mkl/lib`, where
 //! `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. `BC3_BLAS=gemm` turns
-//! it off. MKL runs single-threaded (bc3 parallelises across rollouts and runs, not inside a
-//! product) in strict conditional-numerical-reproducibility mode, so the same run gives the
+//! it off. MKL runs sequentially (bc3 cuts each batched product's rows into one range per
+//! thread of its own rayon pool, see `ensemble_op`) in strict conditional-numerical-reproducibility mode, so the same run gives the
 //! same bits whatever the buffers' alignment; it is not used where that mode cannot be set.
 
 use std::cell::Cell;

@@ -23,6 +23,7 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, NdArray, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
+use rayon::prelude::*;
 
 /// Backends that run the ensemble's affine layers as one fused operation.
 #[backend_extension(NdArray, Flex, Autodiff)]
@@ -184,45 +185,32 @@ fn flex_batched_matmul(
             }
         }
     }
-    let dst = out.as_mut_ptr();
-    let mkl = crate::blas::active();
-    let beta = if bias.is_some() { 1.0 } else { 0.0 };
-    for i in 0..batch {
-        let li = if lb == 1 { 0 } else { i as isize };
-        let ri = if rb == 1 { 0 } else { i as isize };
-        // SAFETY: the offsets stay inside each operand's storage (its layout's shape and
-        // strides describe in-bounds elements), the destination block [i] is inside `out`'s
-        // capacity and written by the kernel alone; without bias (beta 0, `read_dst` false)
-        // neither kernel reads the destination, it writes every element of the block.
-        unsafe {
-            let a = lhs_data.as_ptr().offset(ls.start_offset() as isize + li * lst[0]);
-            let b = rhs_data.as_ptr().offset(rs.start_offset() as isize + ri * rst[0]);
-            let c = dst.add(i * m * n);
-            let done = mkl.is_some_and(|mkl| mkl.sgemm([m, n, k], a, [lst[1], lst[2]], b, [rst[1], rst[2]], beta, c));
-            if !done {
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    c,
-                    1,
-                    n as isize,
-                    bias.is_some(),
-                    a,
-                    lst[2],
-                    lst[1],
-                    b,
-                    rst[2],
-                    rst[1],
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
-        }
+    let operands = Operands {
+        lhs: lhs_data.as_ptr().wrapping_offset(ls.start_offset() as isize) as usize,
+        rhs: rhs_data.as_ptr().wrapping_offset(rs.start_offset() as isize) as usize,
+        dst: out.as_mut_ptr() as usize,
+        lhs_strides: [if lb == 1 { 0 } else { lst[0] }, lst[1], lst[2]],
+        rhs_strides: [if rb == 1 { 0 } else { rst[0] }, rst[1], rst[2]],
+        mnk: [m, n, k],
+        accumulate: bias.is_some(),
+        // Chosen on the calling thread (where `blas::without_mkl` may be in force) for all.
+        mkl: crate::blas::active(),
+    };
+    // Coarse-grained threads: the batch's `batch * m` output rows are cut into one contiguous
+    // range per thread of the current rayon pool, each range run as sequential products. The
+    // cut depends only on the shape and the thread count, so a given thread count always
+    // gives the same bits.
+    let rows = batch * m;
+    let threads = rayon::current_num_threads().min(rows);
+    if threads > 1 && batch * m * n * k >= PARALLEL_MIN_MACS {
+        let per = rows.div_ceil(threads);
+        (0..threads).into_par_iter().for_each(|t| {
+            // SAFETY: the ranges are disjoint, so no two threads write the same output rows.
+            unsafe { operands.rows(t * per, ((t + 1) * per).min(rows)) }
+        });
+    } else {
+        // SAFETY: as above, one range covering every row.
+        unsafe { operands.rows(0, rows) }
     }
     // SAFETY: every one of the `len` elements was written above (by the bias fill or by gemm).
     unsafe { out.set_len(len) };
@@ -230,4 +218,79 @@ fn flex_batched_matmul(
         out,
         Shape::new([batch, m, n]),
     )))
+}
+
+/// Products below this many multiply-adds run on the calling thread (acting, tiny layers).
+const PARALLEL_MIN_MACS: usize = 1 << 18;
+
+/// One batched product's operands as addresses (so that threads can share them) with their
+/// element strides; member `i`'s lhs/rhs start at `i * strides[0]` (stride 0: a shared batch).
+#[derive(Clone, Copy)]
+struct Operands {
+    lhs: usize,
+    rhs: usize,
+    dst: usize,
+    lhs_strides: [isize; 3],
+    rhs_strides: [isize; 3],
+    /// `[m, n, k]` of each member's product.
+    mnk: [usize; 3],
+    /// Add onto the destination (its bias rows) instead of overwriting it.
+    accumulate: bool,
+    /// The kernel: MKL, or the `gemm` crate when `None`.
+    mkl: Option<&'static crate::blas::Mkl>,
+}
+
+impl Operands {
+    /// Computes output rows `[from, to)` of the flattened `[batch * m, n]` result, member by
+    /// member, each piece as one sequential MKL (or `gemm`) call.
+    ///
+    /// # Safety
+    /// The addresses and strides must describe in-bounds storage of the shapes in `mnk`, the
+    /// destination must hold `batch * m * n` elements, and no other thread may write rows
+    /// `[from, to)` meanwhile.
+    unsafe fn rows(&self, from: usize, to: usize) {
+        let [m, n, k] = self.mnk;
+        let (ls, rs) = (self.lhs_strides, self.rhs_strides);
+        let mkl = self.mkl;
+        let beta = if self.accumulate { 1.0 } else { 0.0 };
+        let mut r = from;
+        while r < to {
+            let (i, row) = (r / m, r % m);
+            let count = (m - row).min(to - r);
+            // SAFETY: per the contract, these offsets stay inside each operand's storage and
+            // the destination block belongs to this call alone; without `accumulate` (beta 0,
+            // `read_dst` false) neither kernel reads the destination, it writes every element.
+            unsafe {
+                let a = (self.lhs as *const f32).offset(i as isize * ls[0] + row as isize * ls[1]);
+                let b = (self.rhs as *const f32).offset(i as isize * rs[0]);
+                let c = (self.dst as *mut f32).add(r * n);
+                let done =
+                    mkl.is_some_and(|mkl| mkl.sgemm([count, n, k], a, [ls[1], ls[2]], b, [rs[1], rs[2]], beta, c));
+                if !done {
+                    gemm::gemm(
+                        count,
+                        n,
+                        k,
+                        c,
+                        1,
+                        n as isize,
+                        self.accumulate,
+                        a,
+                        ls[2],
+                        ls[1],
+                        b,
+                        rs[2],
+                        rs[1],
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    );
+                }
+            }
+            r += count;
+        }
+    }
 }

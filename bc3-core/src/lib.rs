@@ -7,6 +7,8 @@
 //! - [`replay`]: the [`ReplayBuffer`] with bagged sampling ([`BaggingMode`]).
 //! - [`ensemble_op`]: the ensemble's affine layer as one fused backend operation.
 //! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
+//! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]).
+//! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 //! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
@@ -22,7 +24,10 @@ pub mod device;
 pub mod ensemble;
 pub mod ensemble_op;
 pub mod env;
+mod flex_storage;
+pub mod fused_adam;
 pub mod mlp;
+pub mod phase;
 pub mod polyak;
 pub mod replay;
 pub mod seeding;
@@ -33,5 +38,6 @@ pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
 pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
+pub use fused_adam::FusedAdam;
 pub use polyak::{hard_update, soft_update};
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};

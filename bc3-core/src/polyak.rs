@@ -1,7 +1,14 @@
-//! Target-network updates for any burn module: soft (Polyak, `tau`) and hard (copy).
+//! Target-network updates for any burn module: soft (Polyak, `tau`) and hard (copy). On Flex
+//! the soft update blends each target tensor in place (one pass, no temporaries).
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::tensor::Tensor;
+use rayon::prelude::*;
+
+use crate::flex_storage::FlexF32;
+
+/// Elements below which a tensor is blended on the calling thread.
+const PARALLEL_MIN: usize = 1 << 15;
 
 /// Collects a module's float parameters, flattened and without autodiff, in visit order.
 struct Collect(Vec<Tensor<1>>);
@@ -26,7 +33,32 @@ impl ModuleMapper for Blend {
         let tau = self.tau;
         param.map(|t| {
             let src: Tensor<D> = src.reshape(t.shape());
-            t * (1.0 - tau) + src * tau
+            match (FlexF32::new(t), FlexF32::new(src)) {
+                (Ok(mut t), Ok(src)) => {
+                    // In place, in burn's arithmetic (scalars rounded to f32, then mul, mul, add).
+                    let (keep, take) = ((1.0 - tau) as f32, tau as f32);
+                    let blend = |t: &mut [f32], s: &[f32]| {
+                        for (t, s) in t.iter_mut().zip(s) {
+                            *t = *t * keep + *s * take;
+                        }
+                    };
+                    let (dst, s) = (t.as_mut_slice(), src.as_slice());
+                    let threads = rayon::current_num_threads();
+                    if threads > 1 && dst.len() >= PARALLEL_MIN {
+                        let chunk = dst.len().div_ceil(threads);
+                        dst.par_chunks_mut(chunk)
+                            .zip(s.par_chunks(chunk))
+                            .for_each(|(t, s)| blend(t, s));
+                    } else {
+                        blend(dst, s);
+                    }
+                    t.into_tensor()
+                }
+                (t, src) => {
+                    let back = |x: Result<FlexF32, Tensor<D>>| x.map_or_else(|x| x, FlexF32::into_tensor);
+                    back(t) * (1.0 - tau) + back(src) * tau
+                }
+            }
         })
     }
 }
@@ -88,8 +120,18 @@ mod tests {
             let updated = flat(&soft_update(other, &source, 0.25));
             assert_eq!(updated.len(), s.len());
             for ((u, s), t) in updated.iter().zip(&s).zip(&t) {
-                assert!((u - (0.75 * t + 0.25 * s)).abs() < 1e-6);
+                // Exactly burn's arithmetic: f32 scalars, mul, mul, add.
+                assert_eq!(u.to_bits(), (t * 0.75f32 + s * 0.25f32).to_bits());
             }
+            // A target that still shares its buffers with another module (`valid()` copies
+            // share) is blended without touching that module.
+            let shared = source.valid();
+            let other = CriticEnsembleConfig::new(2, 3, 1).with_hidden(vec![4]).init(
+                &mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(9),
+                &device,
+            );
+            let _ = soft_update(shared, &other, 0.5);
+            assert_eq!(flat(&source), s, "the module sharing the target's buffers changed");
             assert_eq!(flat(&hard_update(&source)), s);
         }
     }

@@ -350,3 +350,41 @@ fn mlp_through_the_fused_layer_matches_burn_linear() {
         assert_close(&vec(y2), &vec3(y3).to_vec(), &format!("{name} mlp 2-D"));
     }
 }
+
+/// The fused layer split across threads (products large enough to be cut into row ranges,
+/// each member's own batch and a shared batch, strided operands): every thread count equals
+/// burn's matmul + add, and one thread count always gives the same bits.
+#[test]
+fn threaded_fused_affine_is_correct_and_deterministic_per_thread_count() {
+    threaded_case("");
+    bc3_core::blas::without_mkl(|| threaded_case(" (gemm crate)"));
+}
+
+fn threaded_case(kernel: &str) {
+    let device = bc3_core::device_by_name("flex").unwrap();
+    let (k, n, d_in, d_out) = (3, 130, 64, 48);
+    for shared in [false, true] {
+        let xb = if shared { 1 } else { k };
+        let x = random([xb, d_in, n], &device).swap_dims(1, 2); // [xb, n, in], strided
+        let w = random([k, d_in, d_out], &device);
+        let b = random([k, 1, d_out], &device);
+        let want = vec3(x.clone().matmul(w.clone()) + b.clone());
+        let mut by_threads = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let run = || pool.install(|| vec3(bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone())));
+            let got = run();
+            let what = format!("{threads} threads, shared batch {shared}{kernel}");
+            assert_close(&got, &want, &what);
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                run().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "{what}: two runs differ"
+            );
+            by_threads.push(got);
+        }
+        // Whether the bits depend on the thread count (documented, not required).
+        let same = by_threads.windows(2).all(|p| p[0] == p[1]);
+        println!("shared batch {shared}{kernel}: bits equal across 1/2/3 threads: {same}");
+    }
+}

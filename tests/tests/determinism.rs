@@ -6,21 +6,31 @@ use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
 fn short_run(agent: AgentConfig, seed: u64) -> Result<Vec<Event>, TrainError> {
+    run_with(agent, seed, (vec![32, 32], 64), 700)
+}
+
+/// A Pendulum run of `steps` env steps (300 random ones first) with the given widths and batch.
+fn run_with(
+    agent: AgentConfig,
+    seed: u64,
+    (hidden, batch_size): (Vec<usize>, usize),
+    steps: u64,
+) -> Result<Vec<Event>, TrainError> {
     let device = device_by_name("flex").unwrap();
     let mut env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
     let mut eval_env = make("Pendulum-v1", &EnvOptions::default()).unwrap();
     let space = env.action_space().clone();
     let agent = AgentConfig {
-        hidden: vec![32, 32],
-        batch_size: 64,
+        hidden,
+        batch_size,
         ..agent
     };
     let mut agent = AgentBuilder::new(agent).build(3, &space, seed, &device).unwrap();
     let trainer = TrainerConfig {
-        total_steps: 700,
+        total_steps: steps,
         learning_starts: 300,
         gradient_steps: 1,
-        eval_every: 350,
+        eval_every: steps / 2,
         eval_episodes: 2,
         buffer_capacity: 10_000,
         seed,
@@ -49,6 +59,38 @@ fn same_seed_same_run_for_every_family() {
         assert_eq!(a, b, "{name}: two runs with seed 7 differ");
         let c = short_run(agent, 8).unwrap();
         assert_ne!(a, c, "{name}: seeds 7 and 8 gave the same run");
+    }
+}
+
+/// Layers wide enough that products, Adam and Polyak are split across threads: each thread
+/// count repeats itself, and (with MKL in strict reproducible mode and with the `gemm`
+/// crate alike) 1, 2 and 3 threads give the same run, because every output element is computed
+/// by the same sequential kernel whatever rows its thread got.
+#[test]
+fn thread_counts_give_the_same_run() {
+    for agent in [AgentConfig::bc3(), AgentConfig::sac()] {
+        let name = agent.name.clone();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| run_with(agent.clone(), 3, (vec![128, 128], 128), 420).unwrap())
+        };
+        for kernel in ["MKL", "gemm crate"] {
+            let run = |threads| match kernel {
+                "MKL" => run(threads),
+                _ => bc3_core::blas::without_mkl(|| run(threads)),
+            };
+            let one = run(1);
+            assert_eq!(one.iter().filter(|e| matches!(e, Event::Update { .. })).count(), 120);
+            for threads in [2, 3] {
+                let many = run(threads);
+                assert_eq!(
+                    many,
+                    run(threads),
+                    "{name} ({kernel}): two runs on {threads} threads differ"
+                );
+                assert_eq!(one, many, "{name} ({kernel}): 1 and {threads} threads differ");
+            }
+        }
     }
 }
 
