@@ -115,7 +115,8 @@ impl Critics {
             (loss_value, q_mean, grads)
         });
         let _t = time(Phase::Optimiser);
-        self.online = self.opt.step(lr, self.online.clone(), grads);
+        let online = self.online.take();
+        self.online = self.opt.step(lr, online, grads);
         (loss_value, q_mean)
     }
 
@@ -153,7 +154,9 @@ impl Critics {
     /// `target <- (1 - tau) target + tau online`.
     pub fn update_target(&mut self, tau: f64) {
         let _t = time(Phase::TargetUpdate);
-        self.target = soft_update(self.target.clone(), &self.online, tau);
+        // Moved, not cloned: the blend then writes the only handle to each buffer in place.
+        let target = self.target.take();
+        self.target = soft_update(target, &self.online, tau);
     }
 
     /// Adds the critics, the optimiser and the streams to `state`.

@@ -144,11 +144,15 @@ impl Agent for DeterministicActorCritic {
                 GradientsParams::from_grads(actor_loss.backward(), &self.actor)
             });
             timed(Phase::Optimiser, || {
-                self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+                // The acting copy shares the weights' buffers: release it first (rebuilt below).
+                drop(self.actor_eval.take());
+                let actor = self.actor.take();
+                self.actor = self.actor_opt.step(c.actor_lr, actor, grads);
             });
             timed(Phase::TargetUpdate, || {
                 self.actor_eval = self.actor.valid();
-                self.actor_target = soft_update(self.actor_target.clone(), &self.actor, c.tau);
+                let target = self.actor_target.take();
+                self.actor_target = soft_update(target, &self.actor, c.tau);
             });
             self.critics.update_target(c.tau);
         }

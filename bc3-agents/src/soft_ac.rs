@@ -161,7 +161,10 @@ impl Agent for SoftActorCritic {
             (log_prob, actor_loss_value, grads)
         });
         timed(Phase::Optimiser, || {
-            self.actor = self.actor_opt.step(c.actor_lr, self.actor.clone(), grads);
+            // The acting copy shares the weights' buffers: release it first (rebuilt below).
+            drop(self.actor_eval.take());
+            let actor = self.actor.take();
+            self.actor = self.actor_opt.step(c.actor_lr, actor, grads);
         });
         timed(Phase::TargetUpdate, || self.actor_eval = self.actor.valid());
 

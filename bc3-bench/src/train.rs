@@ -253,6 +253,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
     trainer.set_stop_flag(stop_on_signals()?);
+    let (started, first_step, first_update) = (std::time::Instant::now(), trainer.step(), trainer.agent().updates());
     let env_id = run.env.clone();
     trainer.set_env_factory(Box::new(move || {
         make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
@@ -289,6 +290,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     }
     result?;
     let summary = trainer.summary();
+    let wall = started.elapsed().as_secs_f64();
     let final_eval = summary.evaluations.last().map(|e| e.1);
     let best = summary
         .evaluations
@@ -302,6 +304,12 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         "evaluations": summary.evaluations,
         // Bit-identical reruns need the same product library (MKL and the gemm crate round differently).
         "matrix_products": bc3_core::blas::describe(),
+        // Speed of this invocation (a resumed run counts from its resume point), evaluation included.
+        "wall_seconds": wall,
+        "env_steps_per_s": (summary.steps - first_step) as f64 / wall.max(1e-9),
+        "updates_per_s": (summary.updates - first_update) as f64 / wall.max(1e-9),
+        "threads": rayon::current_num_threads(),
+        "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
     });
     write_atomic(
         &run_dir.join("summary.json"),

@@ -74,6 +74,18 @@ fn a_sweep_runs_in_parallel_skips_finished_cells_and_writes_a_slurm_script() {
     ] {
         let run = out.join("tiny").join(cell);
         assert!(run.join("summary.json").is_file(), "{cell} has no summary");
+        // Each of the 2 jobs got its share of the cores, and the summary says how fast it ran.
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+        let cores = std::thread::available_parallelism().unwrap().get();
+        assert_eq!(summary["cores"], cores, "{cell}: {summary}");
+        assert_eq!(summary["threads"], (cores / 2).max(1), "{cell}: {summary}");
+        for key in ["wall_seconds", "env_steps_per_s", "updates_per_s"] {
+            assert!(
+                summary[key].as_f64().is_some_and(|v| v > 0.0),
+                "{cell}: {key} in {summary}"
+            );
+        }
         let eval = std::fs::read_to_string(run.join("eval.csv")).unwrap();
         assert_eq!(eval.lines().count(), 1 + 3, "{cell}: {eval}");
         assert!(run.join("run.rrd").is_file());

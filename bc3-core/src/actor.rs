@@ -61,6 +61,15 @@ pub struct SquashedGaussianActor {
 }
 
 impl SquashedGaussianActor {
+    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
+    /// step given the only handle to each buffer updates it in place instead of copying it.
+    pub fn take(&mut self) -> Self {
+        Self {
+            net: self.net.take(),
+            scaling: self.scaling.clone(),
+        }
+    }
+
     /// Hidden widths `hidden` (paper: `[256, 256]`), bounds `low`/`high`.
     pub fn new<R: Rng>(
         obs_dim: usize,
@@ -127,6 +136,15 @@ pub struct DeterministicActor {
 }
 
 impl DeterministicActor {
+    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
+    /// step given the only handle to each buffer updates it in place instead of copying it.
+    pub fn take(&mut self) -> Self {
+        Self {
+            net: self.net.take(),
+            scaling: self.scaling.clone(),
+        }
+    }
+
     /// Hidden widths `hidden`, bounds `low`/`high`.
     pub fn new<R: Rng>(
         obs_dim: usize,

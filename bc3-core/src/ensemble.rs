@@ -183,6 +183,15 @@ pub struct CriticEnsemble {
 }
 
 impl CriticEnsemble {
+    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
+    /// step given the only handle to each buffer updates it in place instead of copying it.
+    pub fn take(&mut self) -> Self {
+        Self {
+            layers: std::mem::take(&mut self.layers),
+            activation: self.activation,
+        }
+    }
+
     /// Number of members K.
     pub fn members(&self) -> usize {
         self.layers[0].members()

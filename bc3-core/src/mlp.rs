@@ -20,6 +20,15 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
+    /// step given the only handle to each buffer updates it in place instead of copying it.
+    pub fn take(&mut self) -> Self {
+        Self {
+            layers: std::mem::take(&mut self.layers),
+            activation: self.activation,
+        }
+    }
+
     /// Layer widths `dims = [in, h1, ..., out]`, weights drawn from `rng`.
     pub fn new<R: Rng>(dims: &[usize], activation: Activation, rng: &mut R, device: &Device) -> Self {
         assert!(dims.len() >= 2, "an MLP needs input and output widths");
