@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# The whole test suite: bootstraps MuJoCo and the rerun CLI (to verify .rrd files) if needed, checks formatting, then runs every test
+# The whole test suite: bootstraps MuJoCo and the rerun CLI (to verify .rrd files) if needed, checks formatting and lints, then runs every test
 # of the workspace (unit, integration, doc-tests) in the one release profile.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh" --rerun
 cd "$root"
 cargo fmt --all -- --check
+# Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe).
+cargo clippy --workspace --all-targets -- -D warnings
 # The .rrd read-back test must not skip here (it may when a bare `cargo test` lacks the venv).
 export BC3_REQUIRE_RERUN=1
 export BC3_REQUIRE_MKL=1 # the bootstrap installs MKL; its tests must not skip in CI

@@ -186,8 +186,8 @@ fn flex_batched_matmul(
         }
     }
     let operands = Operands {
-        lhs: lhs_data.as_ptr().wrapping_offset(ls.start_offset() as isize) as usize,
-        rhs: rhs_data.as_ptr().wrapping_offset(rs.start_offset() as isize) as usize,
+        lhs: lhs_data.as_ptr().wrapping_add(ls.start_offset()) as usize,
+        rhs: rhs_data.as_ptr().wrapping_add(rs.start_offset()) as usize,
         dst: out.as_mut_ptr() as usize,
         lhs_strides: [if lb == 1 { 0 } else { lst[0] }, lst[1], lst[2]],
         rhs_strides: [if rb == 1 { 0 } else { rst[0] }, rst[1], rst[2]],

@@ -24,6 +24,8 @@ pub(crate) struct FlexF32 {
 
 impl FlexF32 {
     /// Unwraps `tensor` when it is a contiguous Flex f32 tensor without autodiff.
+    // The error hands the caller's tensor back by value; boxing it would allocate per call.
+    #[allow(clippy::result_large_err)]
     pub(crate) fn new<const D: usize>(tensor: Tensor<D>) -> Result<Self, Tensor<D>> {
         if !is_flex(&tensor) || tensor.dtype() != DType::F32 {
             return Err(tensor);

@@ -82,7 +82,8 @@ fn adam_chunk(k: StepConstants, first: bool, p: &mut [f32], g: &[f32], m: &mut [
 
 impl FusedAdam {
     /// The fused step on Flex tensors; `Err` hands the inputs back for burn's path.
-    #[allow(clippy::type_complexity)]
+    // The error hands the inputs back by value; boxing them would allocate per step.
+    #[allow(clippy::type_complexity, clippy::result_large_err)]
     fn fused<const D: usize>(
         &self,
         lr: LearningRate,
