@@ -30,3 +30,8 @@ pub use events::{Event, EventSink, MemorySink, Rollout, SinkMarks};
 pub use run_config::RunConfig;
 pub use soft_ac::SoftActorCritic;
 pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, record_rollout, train};
+
+/// The README's Rust snippets, compiled (and run, unless marked `no_run`) as doc-tests.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeDoctests;
