@@ -6,6 +6,7 @@
 #                                 (to regenerate the parity fixtures: tests/fixtures/record_gymnasium.py)
 #   scripts/bootstrap.sh --rerun  also .deps/rerun-venv with rerun-sdk[datafusion]==0.36.3 (the
 #                                 `rerun` viewer/CLI; the tests verify and read back .rrd files)
+#                                 and safetensors (the tests read `bc3-bench export` files)
 # Intel oneMKL's runtime (PyPI `mkl` wheel) goes to .deps/mkl/lib: bc3 loads it at run time for
 # the critics' matrix products (bc3-core/src/blas.rs); BC3_NO_MKL=1 skips it (pure-Rust gemm).
 # Plots need a TrueType font: a system DejaVuSans/LiberationSans is used if present, else
@@ -128,6 +129,14 @@ if [ "$want_rerun" = 1 ] && [ ! -f "$deps/rerun-venv/.ok-$RERUN_VERSION" ]; then
   "$deps/rerun-venv/bin/pip" install --quiet --disable-pip-version-check "rerun-sdk[datafusion]==$RERUN_VERSION" \
     || die "pip install rerun-sdk==$RERUN_VERSION into .deps/rerun-venv failed: check PyPI access and run this again"
   touch "$deps/rerun-venv/.ok-$RERUN_VERSION"
+fi
+# The same venv reads `bc3-bench export` files (scripts/exported_policy.py; numpy comes with rerun-sdk).
+SAFETENSORS_VERSION=0.8.0
+if [ "$want_rerun" = 1 ] && [ ! -f "$deps/rerun-venv/.ok-safetensors-$SAFETENSORS_VERSION" ]; then
+  say "adding safetensors==$SAFETENSORS_VERSION to .deps/rerun-venv"
+  "$deps/rerun-venv/bin/pip" install --quiet --disable-pip-version-check "safetensors==$SAFETENSORS_VERSION" \
+    || die "pip install safetensors==$SAFETENSORS_VERSION into .deps/rerun-venv failed: check PyPI access and run this again"
+  touch "$deps/rerun-venv/.ok-safetensors-$SAFETENSORS_VERSION"
 fi
 
 FONT_CANDIDATES="/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf /usr/share/fonts/dejavu/DejaVuSans.ttf \

@@ -77,6 +77,10 @@ pub trait Agent {
 
     /// Entropy temperature alpha of the soft return (0 for the deterministic family).
     fn entropy_coef(&self) -> f64;
+
+    /// The actor's (`actor.*`) and the online critics' (`critic.*`) parameters by path, for
+    /// export to other frameworks (`bc3-bench export`).
+    fn named_tensors(&self) -> Vec<bc3_core::NamedTensor>;
 }
 
 /// `[n, values.len() / n]` f32 rows as a tensor on `device`.

@@ -250,6 +250,12 @@ impl Agent for SoftActorCritic {
         self.config.gamma
     }
 
+    fn named_tensors(&self) -> Vec<bc3_core::NamedTensor> {
+        let mut out = bc3_core::named_tensors("actor", &self.actor);
+        out.extend(bc3_core::named_tensors("critic", &self.critics.online));
+        out
+    }
+
     fn entropy_coef(&self) -> f64 {
         self.alpha()
     }

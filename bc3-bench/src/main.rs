@@ -8,6 +8,7 @@ mod bench_update;
 mod bias_cmd;
 mod demo;
 mod eval;
+mod export;
 mod plot;
 mod replay;
 mod report;
@@ -41,6 +42,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluates the deterministic policy of a run's last checkpoint.
     Eval(eval::EvalArgs),
+    /// Writes a run's actor and critics as a safetensors file with a metadata header.
+    Export(export::ExportArgs),
     /// Measures the critic's estimation bias on a run's last checkpoint (paper Figure 1).
     Bias(bias_cmd::BiasArgs),
     /// Runs a grid of runs (configs x seeds) as parallel processes, or writes a SLURM script.
@@ -108,6 +111,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Bias(args) => bias_cmd::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Plot(args) => plot::run(&args),

@@ -8,6 +8,7 @@
 //! - [`ensemble_op`]: the ensemble's affine layer as one fused backend operation.
 //! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
 //! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]).
+//! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
@@ -27,6 +28,7 @@ pub mod env;
 mod flex_storage;
 pub mod fused_adam;
 pub mod mlp;
+pub mod named_tensors;
 pub mod phase;
 pub mod polyak;
 pub mod replay;
@@ -39,5 +41,6 @@ pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
 pub use fused_adam::FusedAdam;
+pub use named_tensors::{NamedTensor, named_tensors};
 pub use polyak::{hard_update, soft_update};
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};
