@@ -137,7 +137,13 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
 pub fn run(args: &BenchUpdateArgs) -> Result<()> {
     check_names(args)?;
     if args.child {
-        return child(args);
+        // Measure ON a worker of a pool of that size, as `train` runs: a product split from
+        // outside the pool would pay a cross-thread hand-off per call.
+        let threads = std::env::var("RAYON_NUM_THREADS")
+            .ok()
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(0);
+        return crate::train::with_threads(threads, || child(args));
     }
     println!(
         "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",
