@@ -112,6 +112,15 @@ fn matmul_ceilings(device: &Device, rows: usize, iters: usize, repeats: usize) -
 
 /// Runs the benchmark and prints its table.
 pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
+    // On a worker of a pool sized by RAYON_NUM_THREADS (default: all cores), as `train` runs.
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(0);
+    crate::train::with_threads(threads, || measure(args))
+}
+
+fn measure(args: &BenchEnsembleArgs) -> Result<()> {
     println!(
         "bench ensemble: forward + backward, batch {} per member, hidden 2 x {HIDDEN}, {} iters x {} repeats (median)",
         args.batch, args.iters, args.repeats

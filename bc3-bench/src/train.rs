@@ -232,6 +232,9 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.display()))?;
     }
     crate::sinks::rerun::check_mode(&args.rerun)?;
+    if let Some(warning) = bc3_core::blas::missing_mkl_warning() {
+        eprintln!("warning: {warning}");
+    }
     let device = device_by_name(&args.device)?;
     let mut env = make(&run.env, &EnvOptions::default())?;
     let mut eval_env = make(&run.env, &EnvOptions::default())?;

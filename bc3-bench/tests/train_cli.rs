@@ -206,3 +206,31 @@ fn set_overrides_are_validated_and_eval_reads_the_checkpoint() {
     assert_eq!(eval["returns"].as_array().unwrap().len(), 2);
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Without MKL (here: pointed at a missing file) a run says so and how to fix it, instead of
+/// silently switching to the other kernel; `BC3_BLAS=gemm` (a deliberate choice) is quiet.
+#[test]
+fn a_missing_mkl_is_reported_with_the_fix() {
+    let dir = scratch("nomkl");
+    let cfg = config(&dir, 400, 400);
+    let run = |env: (&str, &str), name: &str| {
+        bc3_bench()
+            .arg("train")
+            .arg(&cfg)
+            .args(["--rerun", "off", "--quiet", "--name", name, "--out"])
+            .arg(dir.join("runs"))
+            .env(env.0, env.1)
+            .output()
+            .unwrap()
+    };
+    let o = run(("BC3_MKL", "/nonexistent/libmkl_rt.so.3"), "a");
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("MKL not loaded (looked for /nonexistent/libmkl_rt.so.3)") && err.contains("BC3_MKL="),
+        "{err}"
+    );
+    let o = run(("BC3_BLAS", "gemm"), "b");
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("MKL not loaded"));
+}

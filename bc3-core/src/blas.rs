@@ -183,6 +183,23 @@ pub fn without_mkl<T>(f: impl FnOnce() -> T) -> T {
     f()
 }
 
+/// Why MKL is not in use when nobody asked for that (`BC3_BLAS=gemm` not set), with the fix;
+/// `None` when MKL is loaded or turned off on purpose. Runs print it: a binary moved away from
+/// its checkout (the bootstrap's MKL path is compiled in) would otherwise switch kernels
+/// silently, and a run resumed on another kernel is not bit-identical.
+pub fn missing_mkl_warning() -> Option<String> {
+    if mkl().is_some() || std::env::var("BC3_BLAS").is_ok_and(|v| v == "gemm") {
+        return None;
+    }
+    let path = std::env::var_os("BC3_MKL").map_or_else(|| PathBuf::from(BOOTSTRAP_MKL), PathBuf::from);
+    Some(format!(
+        "MKL not loaded (looked for {}): matrix products use the gemm crate, slower and rounded \
+         differently (a run resumed on the other kernel is not bit-identical); run scripts/bootstrap.sh \
+         or set BC3_MKL=/path/to/libmkl_rt.so.3 (BC3_BLAS=gemm silences this)",
+        path.display()
+    ))
+}
+
 /// One line naming the matrix-product library in use, for benchmark and run headers.
 pub fn describe() -> String {
     match active() {
