@@ -8,7 +8,7 @@
 
 use bc3_core::phase::{Phase, timed};
 use bc3_core::seeding::{self, Stream};
-use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, DeterministicActor, ReplayBuffer, soft_update};
+use bc3_core::{Aggregate, BoxSpace, DeterministicActor, ReplayBuffer, soft_update};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
@@ -71,11 +71,6 @@ impl DeterministicActorCritic {
             act_dim,
             config,
         }
-    }
-
-    /// The critic ensemble.
-    pub fn critic(&self) -> &CriticEnsemble {
-        &self.critics.online
     }
 }
 

@@ -9,7 +9,7 @@
 
 use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
-use bc3_core::{Aggregate, BoxSpace, CriticEnsemble, ReplayBuffer, SquashedGaussianActor};
+use bc3_core::{Aggregate, BoxSpace, ReplayBuffer, SquashedGaussianActor};
 use burn::module::{Module, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -105,11 +105,6 @@ impl SoftActorCritic {
             return 0.0;
         }
         scalar(self.log_alpha.value.val().without_autodiff()).exp()
-    }
-
-    /// The critic ensemble (for value estimates, e.g. the bias experiment).
-    pub fn critic(&self) -> &CriticEnsemble {
-        &self.critics.online
     }
 }
 

@@ -42,5 +42,5 @@ pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
 pub use fused_adam::FusedAdam;
 pub use named_tensors::{NamedTensor, named_tensors};
-pub use polyak::{hard_update, soft_update};
+pub use polyak::soft_update;
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};

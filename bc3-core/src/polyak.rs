@@ -1,4 +1,4 @@
-//! Target-network updates for any burn module: soft (Polyak, `tau`) and hard (copy). On Flex
+//! Target-network updates for any burn module: soft (Polyak, `tau`; a hard copy is `valid()`). On Flex
 //! the soft update blends each target tensor in place (one pass, no temporaries).
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
@@ -83,11 +83,6 @@ pub fn soft_update<M: Module>(target: M, source: &M, tau: f64) -> M {
     out
 }
 
-/// `target <- source`, as a copy without autodiff (what `valid()` gives).
-pub fn hard_update<M: Module>(source: &M) -> M {
-    source.valid()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,7 +127,6 @@ mod tests {
             );
             let _ = soft_update(shared, &other, 0.5);
             assert_eq!(flat(&source), s, "the module sharing the target's buffers changed");
-            assert_eq!(flat(&hard_update(&source)), s);
         }
     }
 }

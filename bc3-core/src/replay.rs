@@ -98,11 +98,6 @@ impl ReplayBuffer {
     /// The paper's capacity, 1e6 transitions.
     pub const DEFAULT_CAPACITY: usize = 1_000_000;
 
-    /// Bytes the numeric columns take when full: `capacity * (2 obs + act + 2) * 4`.
-    pub fn memory_bytes(capacity: usize, obs_dim: usize, act_dim: usize) -> usize {
-        capacity * (2 * obs_dim + act_dim + 2) * std::mem::size_of::<f32>()
-    }
-
     /// An empty buffer; `keep_states` also stores each transition's simulator state (the bias
     /// experiment restores them). Memory is reserved lazily as transitions arrive.
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize, keep_states: bool) -> Self {
@@ -322,12 +317,6 @@ mod tests {
             assert_eq!(buf.reward(row), t as f32);
             assert_eq!(buf.terminated(row), t % 7 == 3, "terminated flag of transition {t}");
         }
-    }
-
-    #[test]
-    fn memory_is_reported_up_front() {
-        // Humanoid: 1e6 x (2 x 348 + 17 + 2) x 4 bytes.
-        assert_eq!(ReplayBuffer::memory_bytes(1_000_000, 348, 17), 2_860_000_000);
     }
 
     #[test]
