@@ -1,6 +1,7 @@
 //! `bench ensemble`: forward + backward of the critic ensemble, stacked (one batched matmul per
 //! layer) against K separate MLPs, at K = 2, 5, 7 with Hopper and Humanoid input widths.
 
+use crate::median::median;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -38,11 +39,6 @@ pub struct BenchEnsembleArgs {
 /// (name, obs_dim, act_dim) of the measured shapes.
 const SHAPES: [(&str, usize, usize); 2] = [("Hopper", 11, 3), ("Humanoid", 348, 17)];
 const HIDDEN: usize = 256;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 /// Milliseconds per call of `f`, over `iters` calls.
 fn once_ms(iters: usize, f: &mut impl FnMut()) -> f64 {

@@ -1,6 +1,7 @@
 //! `bench env`: env steps/s per task (random actions, one thread, median of repeats), beside
 //! the bare physics cost (`frame_skip` x `mj_step`) and Gymnasium measured in the same run.
 
+use crate::median::median;
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
@@ -28,11 +29,6 @@ pub struct BenchEnvArgs {
     /// present; `none` skips it).
     #[arg(long)]
     python: Option<String>,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Random actions within the bounds, drawn before timing.

@@ -10,6 +10,7 @@
 //! full 1000 steps (the steady state of a policy that has learned to stay alive; a fresh
 //! policy's episodes are much shorter).
 
+use crate::median::median;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -147,18 +148,6 @@ fn measure(run: &RunConfig, device: &str, threads: usize, warmup: u64) -> Result
             wall,
         })
     })
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
 }
 
 /// Env steps/s with the paper's protocol: 10 full-length (1000-step) evaluation episodes per

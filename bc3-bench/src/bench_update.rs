@@ -3,6 +3,7 @@
 //! 2 x 256, with 1 and 2 threads: median updates/s and peak RSS. Each thread count runs in a
 //! child process, because the thread pool is sized once per process.
 
+use crate::median::median;
 use std::process::Command;
 use std::time::Instant;
 
@@ -112,7 +113,7 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
             for _ in 0..5 {
                 agent.update(&buf);
             }
-            let mut rates: Vec<f64> = (0..args.repeats)
+            let rates: Vec<f64> = (0..args.repeats)
                 .map(|_| {
                     let t0 = Instant::now();
                     for _ in 0..args.iters {
@@ -121,8 +122,7 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
                     args.iters as f64 / t0.elapsed().as_secs_f64()
                 })
                 .collect();
-            rates.sort_by(f64::total_cmp);
-            let median = rates[rates.len() / 2];
+            let median = median(rates);
             println!(
                 "{name:<8} {threads:>7} {variant:<12} {shape:<9} {median:>10.1} {:>10.2} {:>10.0}",
                 1e3 / median,

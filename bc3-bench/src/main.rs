@@ -9,6 +9,7 @@ mod bias_cmd;
 mod demo;
 mod eval;
 mod export;
+mod median;
 mod plot;
 mod replay;
 mod report;
