@@ -3,7 +3,6 @@
 use bc3_core::ReplayBuffer;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::bias::BatchPolicy;
 use crate::checkpoint::{AgentState, CheckpointError};
 
 /// Scalars one gradient update reports (SB3's logger names, without the `train/` prefix).
@@ -43,6 +42,86 @@ impl UpdateMetrics {
     }
 }
 
+/// An update's scalars while they are still on the device. Reading a tensor waits for the
+/// device to finish, so the trainer resolves these only every `metrics_every` updates (every
+/// update on CPU, where the read is free) and a GPU never stalls on bookkeeping.
+#[derive(Debug, Clone)]
+pub struct PendingMetrics {
+    /// `[1]`: the critic loss summed over the members.
+    pub(crate) critic_loss_sum: Tensor<1>,
+    /// Members K, the sum's divisor.
+    pub(crate) members: usize,
+    /// `[1]`: mean critic estimate on the batch.
+    pub(crate) q_mean: Tensor<1>,
+    /// `[1]`: actor loss, on updates that step the actor.
+    pub(crate) actor_loss: Option<Tensor<1>>,
+    /// `[1]`: temperature loss (learned temperature only).
+    pub(crate) alpha_loss: Option<Tensor<1>>,
+    /// The temperature used (stochastic family).
+    pub(crate) alpha: Option<Alpha>,
+    /// `[1]`: mean `log pi` of the actor's batch (stochastic family).
+    pub(crate) mean_log_prob: Option<Tensor<1>>,
+}
+
+impl PendingMetrics {
+    /// The scalars on the host, read in one transfer.
+    pub fn resolve(self) -> UpdateMetrics {
+        let (alpha_host, alpha_dev) = match self.alpha {
+            Some(Alpha::Host(a)) => (Some(a), None),
+            Some(Alpha::Device(t)) => (None, Some(*t)),
+            None => (None, None),
+        };
+        let optional = [self.actor_loss, self.alpha_loss, alpha_dev, self.mean_log_prob];
+        let present: Vec<bool> = optional.iter().map(Option::is_some).collect();
+        let mut parts = vec![self.critic_loss_sum, self.q_mean];
+        parts.extend(optional.into_iter().flatten());
+        let values: Vec<f64> = Tensor::cat(parts, 0).into_data().iter::<f32>().map(f64::from).collect();
+        let mut rest = values[2..].iter().copied();
+        let mut next = |is: bool| if is { rest.next() } else { None };
+        let actor_loss = next(present[0]);
+        let alpha_loss = next(present[1]);
+        let alpha = next(present[2]).map(f64::exp).or(alpha_host);
+        let mean_log_prob = next(present[3]);
+        UpdateMetrics {
+            critic_loss: values[0] / self.members as f64,
+            actor_loss,
+            alpha_loss,
+            alpha,
+            q_mean: values[1],
+            entropy: mean_log_prob.map(|m| -m),
+        }
+    }
+}
+
+/// The entropy temperature of one update: a host number where reading it is free (CPU, or a
+/// fixed temperature), else `log alpha` left on the device so the update never waits for it.
+#[derive(Debug, Clone)]
+pub enum Alpha {
+    /// alpha itself.
+    Host(f64),
+    /// `[1]`: log alpha, on the inner (non-autodiff) device, detached (boxed: a GPU tensor
+    /// handle is large).
+    Device(Box<Tensor<1>>),
+}
+
+impl Alpha {
+    /// `t * alpha` for `t` `[B]` on `t`'s device (autodiff or not).
+    pub fn scale(&self, t: Tensor<1>) -> Tensor<1> {
+        match self {
+            Self::Host(a) => t * *a,
+            Self::Device(log_alpha) => {
+                let alpha = log_alpha.as_ref().clone().exp();
+                let alpha = if t.device().is_autodiff() {
+                    alpha.autodiff()
+                } else {
+                    alpha
+                };
+                t * alpha
+            }
+        }
+    }
+}
+
 /// An off-policy agent as the trainer sees it.
 pub trait Agent {
     /// Config name (`sac`, `bc3`, ...).
@@ -51,8 +130,8 @@ pub trait Agent {
     /// Action for one observation: sampled/noisy with `explore`, deterministic otherwise.
     fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32>;
 
-    /// One gradient update from the buffer.
-    fn update(&mut self, buffer: &ReplayBuffer) -> UpdateMetrics;
+    /// One gradient update from the buffer; its scalars stay on the device until resolved.
+    fn update(&mut self, buffer: &ReplayBuffer) -> PendingMetrics;
 
     /// Gradient updates done so far.
     fn updates(&self) -> u64;
@@ -97,4 +176,16 @@ pub(crate) fn to_f64(t: Tensor<1>) -> Vec<f64> {
 pub(crate) fn obs_row(obs: &[f64], device: &Device) -> Tensor<2> {
     let o: Vec<f32> = obs.iter().map(|v| *v as f32).collect();
     Tensor::from_data(TensorData::new(o, [1, obs.len()]), device)
+}
+
+/// A policy that acts on a batch of observations from any thread (a frozen copy of an agent's
+/// actor).
+pub trait BatchPolicy: Send {
+    /// Standard-normal numbers it consumes per row (0 for a deterministic policy).
+    fn noise_dim(&self) -> usize;
+    /// Actions `[n, act_dim]` and their log-probabilities `[n]` (zeros if deterministic) for
+    /// observations `[n, obs_dim]`, given `noise` `[n, noise_dim]`.
+    fn act(&mut self, obs: &[f32], n: usize, noise: &[f32]) -> (Vec<f32>, Vec<f64>);
+    /// An independent copy for another worker.
+    fn boxed_clone(&self) -> Box<dyn BatchPolicy>;
 }

@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use bc3_core::seeding::{self, Stream};
+use bc3_core::stats::{mean, std};
 use bc3_core::{Env, EnvError, ReplayBuffer};
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
@@ -21,50 +22,14 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// How many pairs and rollouts, and how to spread them (paper: 1000 pairs, 10 rollouts each).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BiasConfig {
-    /// State-action pairs sampled from the replay buffer (M).
-    pub pairs: usize,
-    /// Rollouts of the current policy from each pair (R).
-    pub rollouts: usize,
-    /// Env copies per worker stepped in lockstep (the actor's batch size). 32 measured fastest
-    /// on Hopper: more lanes evict each other's MuJoCo data from the cache (256: 1.2x slower).
-    pub lanes: usize,
-    /// Worker threads (0: rayon's default, one per core).
-    pub threads: usize,
-    /// Stop a rollout after this many steps even without termination (0: only the env's limit).
-    pub max_steps: usize,
-}
+use crate::agent::BatchPolicy;
+use crate::config::BiasConfig;
 
-impl Default for BiasConfig {
-    fn default() -> Self {
-        Self {
-            pairs: 1000,
-            rollouts: 10,
-            lanes: 32,
-            threads: 0,
-            max_steps: 0,
-        }
-    }
-}
-
-/// A policy that acts on a batch of observations from any thread (a frozen copy of an agent's
-/// actor).
-pub trait BatchPolicy: Send {
-    /// Standard-normal numbers it consumes per row (0 for a deterministic policy).
-    fn noise_dim(&self) -> usize;
-    /// Actions `[n, act_dim]` and their log-probabilities `[n]` (zeros if deterministic) for
-    /// observations `[n, obs_dim]`, given `noise` `[n, noise_dim]`.
-    fn act(&mut self, obs: &[f32], n: usize, noise: &[f32]) -> (Vec<f32>, Vec<f64>);
-    /// An independent copy for another worker.
-    fn boxed_clone(&self) -> Box<dyn BatchPolicy>;
-}
-
-/// One sampled pair's numbers.
+/// One sampled pair's numbers: also a row of a run's `bias-pairs.csv` (these field names).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PairValue {
+    /// Env step of the measurement.
+    pub step: u64,
     /// Its index in the replay buffer.
     pub index: usize,
     /// The critic's aggregated estimate Q(s, a).
@@ -83,9 +48,12 @@ pub struct PairValue {
 
 /// What one measurement found. "Plain" compares the estimate with the discounted return (the
 /// paper's Figure 1); "soft" with the entropy-augmented return the soft family's critics learn
-/// (the same numbers for the deterministic family, whose alpha is 0).
+/// (the same numbers for the deterministic family, whose alpha is 0). Without `per_pair`, also
+/// a row of a run's `bias.csv` (these field names, in this order).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BiasReport {
+    /// Env step of the measurement (the training step, or the checkpoint's).
+    pub step: u64,
     /// Pairs measured (M).
     pub pairs: usize,
     /// Rollouts per pair (R).
@@ -120,7 +88,8 @@ pub struct BiasReport {
     pub env_steps: u64,
     /// Wall-clock seconds.
     pub seconds: f64,
-    /// Per-pair values.
+    /// Per-pair values (`bias-pairs.csv`, not a column of `bias.csv`).
+    #[serde(skip)]
     pub per_pair: Vec<PairValue>,
 }
 
@@ -176,77 +145,75 @@ pub type Estimator<'a> = dyn Fn(&[f32], &[f32], usize) -> Vec<f64> + 'a;
 
 /// Restores pair `i`'s state in `env` and applies its stored action: the lane of job `job`, or
 /// the env back with the finished rollout when that first step ended the episode.
-#[allow(clippy::too_many_arguments)] // internal helper of `worker`
-fn start_lane(
-    mut env: Box<dyn Env>,
-    buffer: &ReplayBuffer,
-    i: usize,
-    job: usize,
-    gamma: f64,
-    max_steps: usize,
-    seed: u64,
-) -> Result<Started, BiasError> {
-    let state = buffer.state(i).ok_or(BiasError::NoStates)?;
+fn start_lane(run: &Rollouts<'_>, mut env: Box<dyn Env>, i: usize, job: usize) -> Result<Started, BiasError> {
+    let state = run.buffer.state(i).ok_or(BiasError::NoStates)?;
     env.restore(state)?;
-    let s = env.step(buffer.action(i))?;
-    if s.done() || max_steps <= 1 {
+    let s = env.step(run.buffer.action(i))?;
+    if s.done() || run.max_steps <= 1 {
         return Ok(Started::Ended(env, (job, s.reward, s.reward, 1)));
     }
     Ok(Started::Running(Box::new(Lane {
         env,
         job,
         obs: s.obs.iter().map(|v| *v as f32).collect(),
-        discount: gamma,
+        discount: run.gamma,
         ret: s.reward,
         soft: s.reward,
         steps: 1,
         // Each rollout has its own noise stream: results do not depend on lanes or threads.
-        rng: seeding::rng(seed, Stream::BiasRollout, job as u64),
+        rng: seeding::rng(run.seed, Stream::BiasRollout, job as u64),
     })))
 }
 
-/// Runs jobs from the shared counter until none are left; job `j` is rollout `j % per_pair`
-/// of pair `j / per_pair`.
-#[allow(clippy::too_many_arguments)] // internal; `measure_bias` names them
-fn worker(
-    buffer: &ReplayBuffer,
-    pairs: &[usize],
-    config: &BiasConfig,
-    make_env: &EnvFactory<'_>,
-    mut policy: Box<dyn BatchPolicy>,
+/// What every worker of one measurement shares: the task, the sampled pairs and the job counter.
+struct Rollouts<'a> {
+    /// The transitions the pairs restart from.
+    buffer: &'a ReplayBuffer,
+    /// Lanes per worker.
+    lanes: usize,
+    /// Env copies.
+    make_env: &'a EnvFactory<'a>,
+    /// Discount and temperature of the returns.
     gamma: f64,
     alpha: f64,
-    next_job: &AtomicUsize,
+    /// Seed of the rollouts' noise streams.
     seed: u64,
+    /// Buffer rows of the sampled pairs.
+    pairs: Vec<usize>,
+    /// Rollouts simulated per pair (1 for a noise-free policy, else R).
     per_pair: usize,
-) -> Result<Vec<Done>, BiasError> {
-    let jobs = pairs.len() * per_pair;
-    let obs_dim = buffer.obs_dim();
+    /// Step cap of one rollout (`usize::MAX`: only the env's own limit).
+    max_steps: usize,
+    /// The next job to start; job `j` is rollout `j % per_pair` of pair `j / per_pair`.
+    next_job: AtomicUsize,
+}
+
+/// Runs jobs from the shared counter until none are left.
+fn worker(run: &Rollouts<'_>, mut policy: Box<dyn BatchPolicy>) -> Result<Vec<Done>, BiasError> {
+    let (lanes_per_worker, gamma, alpha) = (run.lanes, run.gamma, run.alpha);
+    let jobs = run.pairs.len() * run.per_pair;
+    let obs_dim = run.buffer.obs_dim();
     let noise_dim = policy.noise_dim();
-    let max_steps = if config.max_steps == 0 {
-        usize::MAX
-    } else {
-        config.max_steps
-    };
+    let max_steps = run.max_steps;
     let mut done = Vec::new();
-    let mut lanes: Vec<Lane> = Vec::with_capacity(config.lanes);
+    let mut lanes: Vec<Lane> = Vec::with_capacity(lanes_per_worker);
     let mut spare: Vec<Box<dyn Env>> = Vec::new();
-    let mut obs_batch: Vec<f32> = Vec::with_capacity(config.lanes * obs_dim);
-    let mut noise: Vec<f32> = Vec::with_capacity(config.lanes * noise_dim);
+    let mut obs_batch: Vec<f32> = Vec::with_capacity(lanes_per_worker * obs_dim);
+    let mut noise: Vec<f32> = Vec::with_capacity(lanes_per_worker * noise_dim);
     let mut finished: Vec<usize> = Vec::new();
     loop {
         // Fill free lanes from the shared job counter.
-        while lanes.len() < config.lanes {
-            let job = next_job.fetch_add(1, Ordering::Relaxed);
+        while lanes.len() < lanes_per_worker {
+            let job = run.next_job.fetch_add(1, Ordering::Relaxed);
             if job >= jobs {
                 break;
             }
             let env = match spare.pop() {
                 Some(env) => env,
-                None => make_env().map_err(BiasError::MakeEnv)?,
+                None => (run.make_env)().map_err(BiasError::MakeEnv)?,
             };
-            let i = pairs[job / per_pair];
-            match start_lane(env, buffer, i, job, gamma, max_steps, seed)? {
+            let i = run.pairs[job / run.per_pair];
+            match start_lane(run, env, i, job)? {
                 Started::Running(lane) => lanes.push(*lane),
                 Started::Ended(env, result) => {
                     done.push(result);
@@ -294,19 +261,33 @@ fn worker(
     Ok(done)
 }
 
-/// Measures the bias of `estimate` (the agent's aggregated critic, `(obs [n, obs_dim], actions
-/// [n, act_dim], n) -> [n]`) against rollouts of `policy` in envs made by `make_env`.
-#[allow(clippy::too_many_arguments)] // every argument is a separate, named ingredient
-pub fn measure_bias(
-    buffer: &ReplayBuffer,
-    estimate: &Estimator<'_>,
-    policy: &dyn BatchPolicy,
-    make_env: &EnvFactory<'_>,
-    gamma: f64,
-    alpha: f64,
-    config: &BiasConfig,
-    seed: u64,
-) -> Result<BiasReport, BiasError> {
+/// One bias measurement's ingredients: what is measured (the critic's `estimate`) against what
+/// (discounted returns of `policy`, restarted from the buffer's stored states in envs from
+/// `make_env`).
+pub struct BiasTask<'a> {
+    /// The transitions, with simulator states (`keep_states`).
+    pub buffer: &'a ReplayBuffer,
+    /// The aggregated critic, `(obs [n, obs_dim], actions [n, act_dim], n) -> [n]`.
+    pub estimate: &'a Estimator<'a>,
+    /// The policy whose Q-function the critic learns.
+    pub policy: &'a dyn BatchPolicy,
+    /// Env copies for the rollouts.
+    pub make_env: &'a EnvFactory<'a>,
+    /// Discount gamma of the returns.
+    pub gamma: f64,
+    /// Entropy temperature of the soft returns (0: plain returns only).
+    pub alpha: f64,
+    /// Pairs, rollouts, lanes, threads.
+    pub config: &'a BiasConfig,
+    /// Env step the measurement is labelled with.
+    pub step: u64,
+    /// Seed of the pair sample and of every rollout's noise.
+    pub seed: u64,
+}
+
+/// Measures the bias of `task.estimate` against Monte-Carlo returns of `task.policy`.
+pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
+    let (buffer, config, policy) = (task.buffer, task.config, task.policy);
     if config.pairs == 0 || config.rollouts == 0 || config.lanes == 0 {
         return Err(BiasError::Config(format!(
             "pairs ({}), rollouts ({}) and lanes ({}) must be positive",
@@ -320,7 +301,7 @@ pub fn measure_bias(
         return Err(BiasError::NoStates);
     }
     let started = Instant::now();
-    let mut rng = seeding::rng(seed, Stream::BiasPairs, 0);
+    let mut rng = seeding::rng(task.seed, Stream::BiasPairs, 0);
     let pairs: Vec<usize> = if buffer.len() >= config.pairs {
         index::sample(&mut rng, buffer.len(), config.pairs).into_vec()
     } else {
@@ -336,7 +317,7 @@ pub fn measure_bias(
         obs.extend_from_slice(buffer.obs(i));
         act.extend_from_slice(buffer.action(i));
     }
-    let estimates = estimate(&obs, &act, pairs.len());
+    let estimates = (task.estimate)(&obs, &act, pairs.len());
 
     let threads = if config.threads == 0 {
         rayon::current_num_threads()
@@ -348,18 +329,26 @@ pub fn measure_bias(
     let per_pair = if policy.noise_dim() == 0 { 1 } else { config.rollouts };
     let jobs = pairs.len() * per_pair;
     let workers = threads.min(jobs.div_ceil(config.lanes)).max(1);
-    let next_job = AtomicUsize::new(0);
     let policies: Vec<Box<dyn BatchPolicy>> = (0..workers).map(|_| policy.boxed_clone()).collect();
-    let run = || -> Result<Vec<Vec<Done>>, BiasError> {
-        policies
-            .into_par_iter()
-            .map(|p| {
-                worker(
-                    buffer, &pairs, config, make_env, p, gamma, alpha, &next_job, seed, per_pair,
-                )
-            })
-            .collect()
+    let max_steps = if config.max_steps == 0 {
+        usize::MAX
+    } else {
+        config.max_steps
     };
+    let shared = Rollouts {
+        buffer,
+        lanes: config.lanes,
+        make_env: task.make_env,
+        gamma: task.gamma,
+        alpha: task.alpha,
+        seed: task.seed,
+        pairs,
+        per_pair,
+        max_steps,
+        next_job: AtomicUsize::new(0),
+    };
+    let run =
+        || -> Result<Vec<Vec<Done>>, BiasError> { policies.into_par_iter().map(|p| worker(&shared, p)).collect() };
     let results = if config.threads == 0 {
         run()?
     } else {
@@ -369,7 +358,7 @@ pub fn measure_bias(
             .map_err(|e| BiasError::Config(e.to_string()))?
             .install(run)?
     };
-    let r = config.rollouts;
+    let (pairs, r) = (shared.pairs, config.rollouts);
     let mut ret = vec![0.0; pairs.len() * r];
     let mut soft = vec![0.0; pairs.len() * r];
     let mut env_steps = 0u64;
@@ -384,25 +373,30 @@ pub fn measure_bias(
         }
         env_steps += steps as u64;
     }
-    Ok(report(
-        &pairs,
-        &estimates,
-        &ret,
-        &soft,
-        config.rollouts,
-        alpha,
+    let raw = Raw {
+        step: task.step,
+        pairs: &pairs,
+        estimates: &estimates,
+        ret: &ret,
+        soft: &soft,
+        rollouts: r,
+        alpha: task.alpha,
         env_steps,
-        started,
-    ))
+    };
+    Ok(report(&raw, started))
 }
 
-fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len().max(1) as f64
-}
-
-fn std(v: &[f64]) -> f64 {
-    let m = mean(v);
-    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+/// One measurement's raw numbers: per pair its estimate, per rollout `[pairs * R]` (pair-major)
+/// its discounted return and soft return.
+struct Raw<'a> {
+    step: u64,
+    pairs: &'a [usize],
+    estimates: &'a [f64],
+    ret: &'a [f64],
+    soft: &'a [f64],
+    rollouts: usize,
+    alpha: f64,
+    env_steps: u64,
 }
 
 /// REDQ's normalisation per pair, `(Q - G) / max(|G|, 10)`: (mean, std) over pairs.
@@ -414,23 +408,25 @@ fn normalized_bias(pairs: &[PairValue], g: impl Fn(&PairValue) -> f64) -> (f64, 
     (mean(&v), std(&v))
 }
 
-#[allow(clippy::too_many_arguments)] // internal: the measurement's raw numbers, each named
-fn report(
-    pairs: &[usize],
-    estimates: &[f64],
-    ret: &[f64],
-    soft: &[f64],
-    r: usize,
-    alpha: f64,
-    env_steps: u64,
-    started: Instant,
-) -> BiasReport {
+/// The summary statistics of `raw`.
+fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
+    let Raw {
+        step,
+        pairs,
+        estimates,
+        ret,
+        soft,
+        rollouts: r,
+        alpha,
+        env_steps,
+    } = *raw;
     let per_pair: Vec<PairValue> = pairs
         .iter()
         .enumerate()
         .map(|(p, &index)| {
             let (g, gs) = (&ret[p * r..(p + 1) * r], &soft[p * r..(p + 1) * r]);
             PairValue {
+                step,
                 index,
                 estimate: estimates[p],
                 true_mean: mean(g),
@@ -447,6 +443,7 @@ fn report(
     let soft_true_value = mean(soft);
     let sem = |v: &[f64]| std(v) / (v.len().max(1) as f64).sqrt();
     BiasReport {
+        step,
         pairs: pairs.len(),
         rollouts: r,
         alpha,
@@ -470,21 +467,24 @@ fn report(
 /// [`measure_bias`] for an agent: its target-rule estimate, its rollout policy, its gamma and
 /// temperature.
 pub fn measure_agent_bias(
-    agent: &dyn crate::Agent,
+    agent: &dyn crate::agent::Agent,
     buffer: &ReplayBuffer,
     make_env: &EnvFactory<'_>,
     config: &BiasConfig,
+    step: u64,
     seed: u64,
 ) -> Result<BiasReport, BiasError> {
     let policy = agent.rollout_policy();
-    measure_bias(
+    let estimate = |o: &[f32], a: &[f32], n: usize| agent.estimate_values(o, a, n);
+    measure_bias(&BiasTask {
         buffer,
-        &|o, a, n| agent.estimate_values(o, a, n),
-        policy.as_ref(),
+        estimate: &estimate,
+        policy: policy.as_ref(),
         make_env,
-        agent.gamma(),
-        agent.entropy_coef(),
+        gamma: agent.gamma(),
+        alpha: agent.entropy_coef(),
         config,
+        step,
         seed,
-    )
+    })
 }

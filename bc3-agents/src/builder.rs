@@ -7,7 +7,7 @@ use burn::tensor::Device;
 use crate::agent::Agent;
 use crate::config::{ActorKind, AgentConfig};
 use crate::deterministic::DeterministicActorCritic;
-use crate::soft_ac::SoftActorCritic;
+use crate::stochastic::StochasticActorCritic;
 
 /// A config that cannot make an agent.
 #[derive(Debug, thiserror::Error)]
@@ -68,7 +68,7 @@ impl AgentBuilder {
         let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
         let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
         Ok(match c.actor {
-            ActorKind::Stochastic => Box::new(SoftActorCritic::new(
+            ActorKind::Stochastic => Box::new(StochasticActorCritic::new(
                 c,
                 obs_dim,
                 action_space,

@@ -1,8 +1,12 @@
 //! Full resume state, written atomically: networks, targets, optimiser moments, temperature,
 //! replay buffer, every RNG stream, counters, the env's simulator state and the config.
 //!
-//! File layout: `BC3CKPT3` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
-//! then the bincode payload. A truncated or corrupted file is refused before anything loads.
+//! File layout: `BC3CKPT4` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
+//! then the payload: the typed [`Checkpoint`] record as MessagePack (`rmp-serde`, a maintained,
+//! self-describing serde format, so configs with tagged enums are stored as themselves), with
+//! each network and optimiser as burn's own record bytes (burnpack). A truncated or corrupted
+//! file is refused before anything loads; files of earlier formats (1-3: bincode) are refused
+//! with a message saying how to go on.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -17,17 +21,16 @@ use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use serde_bytes::ByteBuf;
 
-use crate::config::AgentConfig;
-use crate::trainer::TrainerConfig;
+use crate::config::{AgentConfig, TrainerConfig};
 
-const MAGIC: &[u8; 8] = b"BC3CKPT3";
-/// Format 2: today's seeding, but no record of the run files' lengths ([`Checkpoint::outputs`]);
-/// it still loads, with no marks (a resume from it does not cut the files back).
-const MAGIC_V2: &[u8; 8] = b"BC3CKPT2";
-/// The format before every stream was derived through `bc3_core::seeding`: refused, because
-/// its saved RNG states and the new reset seeds would mix two seeding schemes in one run.
-const MAGIC_V1: &[u8; 8] = b"BC3CKPT1";
+const MAGIC: &[u8; 8] = b"BC3CKPT4";
+/// Formats 1-3 (bincode 1.3, unmaintained): refused with a message, see [`Checkpoint::load`].
+const OLD_MAGICS: [&[u8; 8]; 3] = [b"BC3CKPT1", b"BC3CKPT2", b"BC3CKPT3"];
+
+/// How far each output file of a run reached at a checkpoint: `file name -> byte length`.
+pub type SinkMarks = std::collections::BTreeMap<String, u64>;
 
 /// Why a checkpoint could not be written or used.
 #[derive(Debug, thiserror::Error)]
@@ -58,18 +61,16 @@ pub enum CheckpointError {
 /// An agent's learnable and random state, backend-independent.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AgentState {
-    /// The config the agent was built from (stored as JSON: its tagged enums need a
-    /// self-describing format, bincode is not one).
-    #[serde(with = "json_string")]
+    /// The config the agent was built from.
     pub config: AgentConfig,
     /// Observation width.
     pub obs_dim: usize,
     /// Action width.
     pub act_dim: usize,
     /// burnpack bytes of each module (actor, critic, targets, temperature).
-    pub modules: BTreeMap<String, Vec<u8>>,
+    pub modules: BTreeMap<String, ByteBuf>,
     /// burnpack bytes of each optimiser's state.
-    pub optimizers: BTreeMap<String, Vec<u8>>,
+    pub optimizers: BTreeMap<String, ByteBuf>,
     /// Every RNG stream.
     pub rngs: BTreeMap<String, ChaCha8Rng>,
     /// Updates done.
@@ -116,29 +117,10 @@ impl AgentState {
     }
 }
 
-/// Serialises a value as a JSON string inside a non-self-describing format.
-mod json_string {
-    use serde::de::{DeserializeOwned, Error as _};
-    use serde::ser::Error as _;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    pub fn serialize<T: Serialize, S: Serializer>(value: &T, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(&serde_json::to_string(value).map_err(S::Error::custom)?)
-    }
-
-    pub fn deserialize<'de, T: DeserializeOwned, D: Deserializer<'de>>(d: D) -> Result<T, D::Error> {
-        serde_json::from_str(&String::deserialize(d)?).map_err(D::Error::custom)
-    }
-}
-
 /// A module's parameters as bytes.
-pub fn module_bytes<M: Module>(module: &M) -> Vec<u8> {
-    module
-        .clone()
-        .into_record()
-        .into_bytes()
-        .expect("an in-memory record serialises")
-        .to_vec()
+pub fn module_bytes<M: Module>(module: &M) -> ByteBuf {
+    let bytes = module.clone().into_record().into_bytes();
+    ByteBuf::from(bytes.expect("an in-memory record serialises").to_vec())
 }
 
 /// Loads `bytes` into `module` (matched by parameter path; shapes must agree).
@@ -147,7 +129,7 @@ pub fn load_module<M: Module>(module: M, name: &str, state: &AgentState) -> Resu
         .modules
         .get(name)
         .ok_or_else(|| CheckpointError::Incompatible(format!("no module '{name}'")))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.clone()))
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
         .map_err(|e| CheckpointError::Incompatible(format!("module '{name}': {e}")))?;
     module
         .try_load_record(record)
@@ -155,11 +137,13 @@ pub fn load_module<M: Module>(module: M, name: &str, state: &AgentState) -> Resu
 }
 
 /// An optimiser's moments as bytes.
-pub fn optimizer_bytes(opt: &ModuleOptimizer) -> Vec<u8> {
-    opt.to_record()
-        .into_bytes()
-        .expect("an in-memory record serialises")
-        .to_vec()
+pub fn optimizer_bytes(opt: &ModuleOptimizer) -> ByteBuf {
+    ByteBuf::from(
+        opt.to_record()
+            .into_bytes()
+            .expect("an in-memory record serialises")
+            .to_vec(),
+    )
 }
 
 /// Loads an optimiser's moments (keyed by the parameter ids the modules were loaded with).
@@ -172,7 +156,7 @@ pub fn load_optimizer(
         .optimizers
         .get(name)
         .ok_or_else(|| CheckpointError::Incompatible(format!("no optimiser '{name}'")))?;
-    let record = OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes.clone()))
+    let record = OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
         .map_err(|e| CheckpointError::Incompatible(format!("optimiser '{name}': {e}")))?;
     Ok(opt.load_record(record))
 }
@@ -213,52 +197,27 @@ pub struct Checkpoint {
     pub buffer: ReplayBuffer,
     /// How far each run file reached when this checkpoint was written ([`crate::EventSink::sync`]):
     /// a resume cuts the files back to these lengths before appending.
-    pub outputs: crate::events::SinkMarks,
-}
-
-/// The payload of format 2: [`Checkpoint`] without `outputs`.
-#[derive(Deserialize)]
-struct CheckpointV2 {
-    env: String,
-    trainer: TrainerConfig,
-    agent: AgentState,
-    state: LoopState,
-    buffer: ReplayBuffer,
+    pub outputs: SinkMarks,
 }
 
 impl Checkpoint {
-    /// Writes the checkpoint to `path` atomically: a temporary file in the same directory,
-    /// flushed to disk, then renamed over `path`. A crash leaves the previous file intact.
+    /// Writes the checkpoint to `path` atomically ([`bc3_core::write_atomic_with`]): a crash
+    /// leaves the previous file intact.
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
-        let io = |source| CheckpointError::Io {
+        let payload = rmp_serde::to_vec_named(self).map_err(|e| CheckpointError::Corrupt {
             path: path.to_owned(),
-            source,
-        };
-        let payload = bincode::serialize(self).map_err(|e| CheckpointError::Corrupt {
-            path: path.to_owned(),
-            reason: e.to_string(),
+            reason: format!("unencodable state: {e}"),
         })?;
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        fs::create_dir_all(dir).map_err(io)?;
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("checkpoint");
-        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        let written = (|| {
-            let mut f = fs::File::create(&tmp)?;
+        bc3_core::write_atomic_with(path, |f| {
             f.write_all(MAGIC)?;
             f.write_all(&(payload.len() as u64).to_le_bytes())?;
             f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
-            f.write_all(&payload)?;
-            f.sync_all()?;
-            fs::rename(&tmp, path)
-        })();
-        if written.is_err() {
-            // A failed write (full disk, size limit) leaves no partial temporary behind.
-            fs::remove_file(&tmp).ok();
-        }
-        written.map_err(io)
+            f.write_all(&payload)
+        })
+        .map_err(|e| CheckpointError::Io {
+            path: e.path,
+            source: e.source,
+        })
     }
 
     /// Reads and verifies a checkpoint.
@@ -271,16 +230,14 @@ impl Checkpoint {
             path: path.to_owned(),
             reason,
         };
-        if bytes.len() >= 8 && &bytes[..8] == MAGIC_V1 {
+        if let Some(old) = OLD_MAGICS.iter().position(|m| bytes.starts_with(*m)) {
             return Err(CheckpointError::Incompatible(format!(
-                "{} was written by an earlier bc3 (checkpoint format 1, before independent seed streams); \
-                 its run cannot continue with this version's seeding: start the run again, or finish it \
-                 with the bc3 version that wrote it",
-                path.display()
+                "{} is checkpoint format {} (bincode, written by bc3 before 2026-12-15); this bc3 reads                  format 4 only: finish that run with the bc3 version that wrote it, or start it again                  (its CSV files stay as they are)",
+                path.display(),
+                old + 1
             )));
         }
-        let v2 = bytes.len() >= 8 && &bytes[..8] == MAGIC_V2;
-        if bytes.len() < 20 || (&bytes[..8] != MAGIC && !v2) {
+        if bytes.len() < 20 || &bytes[..8] != MAGIC {
             return Err(corrupt("no bc3 checkpoint header".into()));
         }
         let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
@@ -295,18 +252,6 @@ impl Checkpoint {
         if crc32fast::hash(payload) != crc {
             return Err(corrupt("checksum mismatch".into()));
         }
-        if v2 {
-            let old: CheckpointV2 =
-                bincode::deserialize(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))?;
-            return Ok(Checkpoint {
-                env: old.env,
-                trainer: old.trainer,
-                agent: old.agent,
-                state: old.state,
-                buffer: old.buffer,
-                outputs: Default::default(),
-            });
-        }
-        bincode::deserialize(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))
+        rmp_serde::from_slice(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))
     }
 }

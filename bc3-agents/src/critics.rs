@@ -12,10 +12,9 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
-use crate::agent::{rows, to_f64};
+use crate::agent::{Alpha, rows, to_f64};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{ActorBatch, AgentConfig};
-use crate::critic::{critic_batch_obs, critic_loss, critic_values, scalar, target_values};
 
 /// Adam with torch's epsilon (burn's default is 1e-5), fused in place on Flex (same bits as
 /// burn's Adam, see [`bc3_core::FusedAdam`]).
@@ -87,30 +86,27 @@ impl Critics {
         )
     }
 
-    /// The soft Bellman target of every row of `batch` (paper eq. 16), `[B]`, no autodiff:
-    /// `y = r + gamma (1 - terminated) (rule_i Qbar_i(s', a') - alpha log pi(a' | s'))` with
-    /// `a' ~ pi(s')` reparameterised by `eps` `[B, act_dim]`; for independent batches the rule
-    /// runs over ALL K target critics at each member's `(s'_kj, a'_kj)` (see [`target_values`]).
+    /// [`soft_target`] with this side's target critics, target rule and aggregation stream.
     pub fn soft_target(
         &mut self,
         actor: &SquashedGaussianActor,
         batch: &Batch,
         eps: Tensor<2>,
-        alpha: f64,
+        alpha: &Alpha,
         gamma: f64,
     ) -> Tensor<1> {
-        let next = actor.sample(batch.next_obs.clone().without_autodiff(), eps);
-        let soft_q_next = self.target_values(batch, next.action) - next.log_prob * alpha;
-        batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma
+        let rule = self.target_rule.as_ref();
+        soft_target(&self.target, rule, &mut self.agg_ctx, actor, batch, eps, alpha, gamma)
     }
 
-    /// One Adam step of every member towards `y`; returns (loss per member, mean estimate).
-    pub fn regress(&mut self, batch: &Batch, y: Tensor<1>, lr: f64) -> (f64, f64) {
+    /// One Adam step of every member towards `y`; returns (the loss summed over members, the
+    /// mean estimate), both `[1]` and left on the device.
+    pub fn regress(&mut self, batch: &Batch, y: Tensor<1>, lr: f64) -> (Tensor<1>, Tensor<1>) {
         let (loss_value, q_mean, grads) = timed(Phase::CriticForwardBackward, || {
             let q = critic_values(&self.online, batch);
-            let q_mean = scalar(q.clone().without_autodiff().mean());
+            let q_mean = q.clone().without_autodiff().mean();
             let loss = critic_loss(q, y, batch);
-            let loss_value = scalar(loss.clone().without_autodiff()) / batch.members as f64;
+            let loss_value = loss.clone().without_autodiff();
             let grads = GradientsParams::from_grads(loss.backward(), &self.online);
             (loss_value, q_mean, grads)
         });
@@ -179,4 +175,102 @@ impl Critics {
         self.agg_ctx.rng = state.rng("aggregate")?;
         Ok(())
     }
+}
+
+/// The soft Bellman target of every row of `batch` (paper eq. 16), `[B]`, no autodiff:
+/// `y = r + gamma (1 - terminated) (rule_i Qbar_i(s', a') - alpha log pi(a' | s'))` with
+/// `a' ~ pi(s')` reparameterised by `eps` `[B, act_dim]`; for independent batches the rule
+/// runs over ALL K target critics at each member's `(s'_kj, a'_kj)` (see [`target_values`]).
+#[allow(clippy::too_many_arguments)] // the equation's own terms, each named at the call
+pub fn soft_target(
+    target: &CriticEnsemble,
+    rule: &dyn Aggregate,
+    ctx: &mut AggregateCtx,
+    actor: &SquashedGaussianActor,
+    batch: &Batch,
+    eps: Tensor<2>,
+    alpha: &Alpha,
+    gamma: f64,
+) -> Tensor<1> {
+    let next = actor.sample(batch.next_obs.clone().without_autodiff(), eps);
+    let soft_q_next = target_values(target, rule, ctx, batch, next.action) - alpha.scale(next.log_prob);
+    batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma
+}
+
+// The update's building blocks, free functions over the ensemble (pure: no stream state).
+
+/// `Q_target(s', a')` aggregated over the K target critics for every row of `batch`, `[B]`.
+///
+/// Shared and bootstrap batches: every target critic on the one batch, aggregated per sample.
+/// Independent batches (BC3, paper eq. 16): the target for member k's sample is the rule over
+/// ALL K target critics at `(s'_k, a'_k)`: one `[K, K*N]` evaluation, aggregated over the
+/// first axis. `target` must be a no-autodiff copy (`valid()`), `next_actions` detached.
+pub fn target_values(
+    target: &CriticEnsemble,
+    rule: &dyn Aggregate,
+    ctx: &mut AggregateCtx,
+    batch: &Batch,
+    next_actions: Tensor<2>,
+) -> Tensor<1> {
+    let next_obs = batch.next_obs.clone().without_autodiff();
+    let next_actions = next_actions.without_autodiff();
+    match batch.mode {
+        BaggingMode::Shared | BaggingMode::Bootstrap => {
+            rule.aggregate(target.forward_shared(next_obs, next_actions), ctx)
+        }
+        BaggingMode::Independent => {
+            let (k, n) = (batch.members, batch.batch);
+            let [_, o] = next_obs.dims();
+            let [_, a] = next_actions.dims();
+            let q = target.forward_all(next_obs.reshape([k, n, o]), next_actions.reshape([k, n, a]));
+            rule.aggregate(q.reshape([target.members(), k * n]), ctx)
+        }
+    }
+}
+
+/// The critics' estimates of the batch's `(s, a)`, `[K, N]` (member k on its own rows for
+/// independent batches).
+pub fn critic_values(critic: &CriticEnsemble, batch: &Batch) -> Tensor<2> {
+    match batch.mode {
+        BaggingMode::Shared | BaggingMode::Bootstrap => critic.forward_shared(batch.obs.clone(), batch.actions.clone()),
+        BaggingMode::Independent => {
+            let (k, n) = (batch.members, batch.batch);
+            let [_, o] = batch.obs.dims();
+            let [_, a] = batch.actions.dims();
+            critic.forward(
+                batch.obs.clone().reshape([k, n, o]),
+                batch.actions.clone().reshape([k, n, a]),
+            )
+        }
+    }
+}
+
+/// The observations the actor trains on when it reuses the critic batch, `[N, obs_dim]`: the
+/// shared batch, or member 0's rows of independent batches (see [`crate::ActorBatch::Critic`]).
+pub fn critic_batch_obs(batch: &Batch) -> Tensor<2> {
+    match batch.mode {
+        BaggingMode::Independent => batch.obs.clone().narrow(0, 0, batch.batch),
+        BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
+    }
+}
+
+/// `sum_k 0.5 * mean_n (Q_k - y)^2` (SB3/CleanRL's loss summed over critics), bootstrap
+/// weights applied; `y` is `[B]` and treated as a constant.
+pub fn critic_loss(q: Tensor<2>, y: Tensor<1>, batch: &Batch) -> Tensor<1> {
+    let [k, n] = q.dims();
+    let y = match batch.mode {
+        BaggingMode::Independent => y.reshape([k, n]),
+        BaggingMode::Shared | BaggingMode::Bootstrap => y.reshape([1, n]).expand([k, n]),
+    };
+    let sq = (q - y.detach()).powi_scalar(2);
+    let sq = match &batch.weights {
+        Some(w) => sq * w.clone(),
+        None => sq,
+    };
+    sq.mean_dim(1).sum() * 0.5
+}
+
+/// A scalar tensor's value.
+pub fn scalar(t: Tensor<1>) -> f64 {
+    f64::from(t.into_data().iter::<f32>().next().unwrap_or(f32::NAN))
 }

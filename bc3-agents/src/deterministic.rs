@@ -13,11 +13,10 @@ use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 
-use crate::agent::{Agent, UpdateMetrics, obs_row, rows};
-use crate::bias::BatchPolicy;
+use crate::agent::BatchPolicy;
+use crate::agent::{Agent, PendingMetrics, obs_row, rows};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::AgentConfig;
-use crate::critic::scalar;
 use crate::critics::{Critics, adam};
 use crate::noise::normal;
 
@@ -101,7 +100,7 @@ impl Agent for DeterministicActorCritic {
         self.actor_eval.scaling.apply(y).into_data().iter::<f32>().collect()
     }
 
-    fn update(&mut self, buffer: &ReplayBuffer) -> UpdateMetrics {
+    fn update(&mut self, buffer: &ReplayBuffer) -> PendingMetrics {
         let c = &self.config;
         let (k, n, gamma) = (c.members, c.batch_size, c.gamma);
         let inner = self.device.clone().inner();
@@ -122,7 +121,7 @@ impl Agent for DeterministicActorCritic {
             let q_next = self.critics.target_values(&batch, next_actions);
             batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma
         });
-        let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
+        let (critic_loss_sum, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
         self.updates += 1;
 
         // 2. Delayed actor and target updates.
@@ -135,7 +134,7 @@ impl Agent for DeterministicActorCritic {
                     .actor_value(obs.clone(), self.actor.forward(obs))
                     .mean()
                     .neg();
-                actor_loss_value = Some(scalar(actor_loss.clone().without_autodiff()));
+                actor_loss_value = Some(actor_loss.clone().without_autodiff());
                 GradientsParams::from_grads(actor_loss.backward(), &self.actor)
             });
             timed(Phase::Optimiser, || {
@@ -152,13 +151,14 @@ impl Agent for DeterministicActorCritic {
             self.critics.update_target(c.tau);
         }
 
-        UpdateMetrics {
-            critic_loss,
+        PendingMetrics {
+            critic_loss_sum,
+            members: k,
+            q_mean,
             actor_loss: actor_loss_value,
             alpha_loss: None,
             alpha: None,
-            q_mean,
-            entropy: None,
+            mean_log_prob: None,
         }
     }
 

@@ -4,6 +4,7 @@ use bc3_core::{BodyPose, GeomShape};
 
 use crate::agent::UpdateMetrics;
 use crate::bias::BiasReport;
+use crate::checkpoint::SinkMarks;
 
 /// One thing that happened during training.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,9 +90,6 @@ pub trait EventSink {
     }
 }
 
-/// How far each output file of a run reached at a checkpoint: `file name -> byte length`.
-pub type SinkMarks = std::collections::BTreeMap<String, u64>;
-
 /// Keeps every event (tests, small runs).
 #[derive(Debug, Default)]
 pub struct MemorySink {
@@ -118,11 +116,22 @@ impl MemorySink {
     }
 }
 
-/// Fans one event out to several sinks.
-impl EventSink for Vec<Box<dyn EventSink>> {
+/// Fans each event out to several borrowed sinks (files, viewer, progress bar); a sync
+/// collects every sink's file marks.
+pub struct Fanout<'a>(pub Vec<&'a mut dyn EventSink>);
+
+impl EventSink for Fanout<'_> {
     fn emit(&mut self, event: &Event) {
-        for sink in self.iter_mut() {
+        for sink in self.0.iter_mut() {
             sink.emit(event);
         }
+    }
+
+    fn sync(&mut self) -> Result<SinkMarks, String> {
+        let mut marks = SinkMarks::new();
+        for sink in self.0.iter_mut() {
+            marks.extend(sink.sync()?);
+        }
+        Ok(marks)
     }
 }

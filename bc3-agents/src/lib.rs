@@ -1,35 +1,42 @@
 //! bc3-agents: learning on top of bc3-core. It depends on bc3-core only, never on concrete
 //! environments, so an agent trains on anything that implements [`bc3_core::Env`].
 //!
+//! Modules in reading order (each uses only those before it):
+//! - [`config`]: every configuration ([`AgentConfig`] presets, [`TrainerConfig`], [`BiasConfig`], [`RunConfig`]);
+//! - [`checkpoint`]: the typed state of a run on disk;
+//! - [`agent`]: the [`Agent`] interface the trainer drives, and [`BatchPolicy`];
+//! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]); [`stochastic`]: SAC and BC3
+//!   ([`StochasticActorCritic`]); [`deterministic`]: TD3 and DDPG ([`DeterministicActorCritic`]);
+//!   [`builder`]: [`AgentBuilder`] (custom aggregation rules plug in here);
+//! - [`bias`]: the estimation-bias experiment; [`events`]: typed events and [`EventSink`];
+//!   [`rollout`]: evaluation episodes and recorded rollouts;
 //! - [`trainer`]: the ONE off-policy loop ([`train`]).
-//! - [`soft_ac`]: SAC and BC3 ([`SoftActorCritic`]); [`deterministic`]: TD3 and DDPG.
-//! - [`config`]: [`AgentConfig`] presets; [`builder`]: [`AgentBuilder`] (custom rules plug in).
-//! - [`events`]: typed events and the [`EventSink`] trait.
 
 pub mod agent;
 pub mod bias;
 pub mod builder;
 pub mod checkpoint;
 pub mod config;
-pub(crate) mod critic;
-pub mod critics;
+pub(crate) mod critics;
 pub mod deterministic;
 pub mod events;
 pub(crate) mod noise;
-pub mod run_config;
-pub mod soft_ac;
+pub mod rollout;
+pub mod stochastic;
 pub mod trainer;
 
-pub use agent::{Agent, UpdateMetrics};
-pub use bias::{BatchPolicy, BiasConfig, BiasError, BiasReport, PairValue, measure_agent_bias, measure_bias};
+pub use agent::{Agent, Alpha, BatchPolicy, PendingMetrics, UpdateMetrics};
+pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
+pub use checkpoint::SinkMarks;
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
-pub use config::{ActorBatch, ActorKind, AgentConfig, Temperature};
+pub use config::{ActorBatch, ActorKind, AgentConfig, BiasConfig, RunConfig, Temperature, TrainerConfig};
+pub use critics::{critic_loss, soft_target, target_values};
 pub use deterministic::DeterministicActorCritic;
-pub use events::{Event, EventSink, MemorySink, Rollout, SinkMarks};
-pub use run_config::RunConfig;
-pub use soft_ac::SoftActorCritic;
-pub use trainer::{TrainError, TrainSummary, Trainer, TrainerConfig, evaluate, record_rollout, train};
+pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};
+pub use rollout::{evaluate, record_rollout};
+pub use stochastic::StochasticActorCritic;
+pub use trainer::{TrainError, TrainSummary, Trainer, train};
 
 /// The README's Rust snippets, compiled (and run, unless marked `no_run`) as doc-tests.
 #[cfg(doctest)]

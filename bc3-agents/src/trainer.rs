@@ -10,70 +10,14 @@ use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{Env, EnvError, ReplayBuffer, Transition};
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
-use crate::bias::{BiasConfig, BiasError, EnvFactory, measure_agent_bias};
+use crate::bias::{BiasError, EnvFactory, measure_agent_bias};
+use crate::checkpoint::SinkMarks;
 use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
-use crate::events::{Event, EventSink, Rollout, SinkMarks};
-
-/// The loop's schedule (paper protocol: evaluate every 1000 steps over 10 episodes).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrainerConfig {
-    /// Env steps to train for.
-    pub total_steps: u64,
-    /// Uniform random actions (and no updates) before this many steps.
-    pub learning_starts: u64,
-    /// Gradient updates per env step (update-to-data ratio).
-    pub gradient_steps: usize,
-    /// Evaluate every this many env steps (0: never).
-    pub eval_every: u64,
-    /// Deterministic episodes per evaluation.
-    pub eval_episodes: usize,
-    /// Replay capacity in transitions.
-    pub buffer_capacity: usize,
-    /// Seed of every stream of the run.
-    pub seed: u64,
-    /// Write a checkpoint every this many env steps and at the end (0: only at the end), when
-    /// a checkpoint path is given.
-    #[serde(default)]
-    pub checkpoint_every: u64,
-    /// Record one deterministic episode as body poses every this many env steps (0: never),
-    /// for 3-D viewers (the Rerun sink).
-    #[serde(default)]
-    pub video_every: u64,
-    /// Measure the critic's estimation bias every this many env steps (0: never; paper:
-    /// 100000). Implies `keep_states`.
-    #[serde(default)]
-    pub bias_every: u64,
-    /// Keep every transition's simulator state in the replay buffer, so that `bc3-bench bias`
-    /// can measure a checkpoint later (costs ~0.2-1.6 KB per transition, task-dependent).
-    #[serde(default)]
-    pub keep_states: bool,
-    /// Pairs, rollouts and threads of each bias measurement.
-    #[serde(default)]
-    pub bias: BiasConfig,
-}
-
-impl Default for TrainerConfig {
-    fn default() -> Self {
-        Self {
-            total_steps: 1_000_000,
-            learning_starts: 10_000,
-            gradient_steps: 1,
-            eval_every: 1000,
-            eval_episodes: 10,
-            buffer_capacity: ReplayBuffer::DEFAULT_CAPACITY,
-            seed: 0,
-            checkpoint_every: 100_000,
-            video_every: 0,
-            bias_every: 0,
-            keep_states: false,
-            bias: BiasConfig::default(),
-        }
-    }
-}
+use crate::config::TrainerConfig;
+use crate::events::{Event, EventSink};
+use crate::rollout::{evaluate, record_rollout};
 
 /// Why training stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -154,59 +98,6 @@ pub struct TrainSummary {
     pub evaluations: Vec<(u64, f64)>,
 }
 
-/// Runs `agent` deterministically on `eval_env` for `episodes` episodes: (mean, std, returns).
-/// Episode e starts from stream `(seed, EvalEpisode, e)`: the same start states at every
-/// evaluation of one run, different ones for another run seed.
-pub fn evaluate(
-    agent: &mut dyn Agent,
-    eval_env: &mut dyn Env,
-    episodes: usize,
-    seed: u64,
-) -> Result<(f64, f64, Vec<f64>), EnvError> {
-    let mut returns = Vec::with_capacity(episodes);
-    for e in 0..episodes {
-        let mut obs = eval_env.reset(Some(seeding::derive(seed, Stream::EvalEpisode, e as u64)));
-        let mut ret = 0.0;
-        loop {
-            let a = agent.act(&obs, false);
-            let s = eval_env.step(&a)?;
-            ret += s.reward;
-            if s.done() {
-                break;
-            }
-            obs = s.obs;
-        }
-        returns.push(ret);
-    }
-    let mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / returns.len().max(1) as f64;
-    Ok((mean, var.sqrt(), returns))
-}
-
-/// One deterministic episode of `agent` on `env` (reset with `seed`), recorded as body poses.
-pub fn record_rollout(agent: &mut dyn Agent, env: &mut dyn Env, seed: u64) -> Result<Rollout, EnvError> {
-    let mut obs = env.reset(Some(seed));
-    let mut frames = vec![env.body_poses()];
-    let mut ret = 0.0;
-    loop {
-        let a = agent.act(&obs, false);
-        let s = env.step(&a)?;
-        ret += s.reward;
-        frames.push(env.body_poses());
-        if s.done() {
-            break;
-        }
-        obs = s.obs;
-    }
-    Ok(Rollout {
-        body_names: env.body_names(),
-        geoms: env.geoms(),
-        frames,
-        dt: env.dt(),
-        ret,
-    })
-}
-
 /// The loop with its state: start fresh with [`Trainer::new`], or continue a saved run with
 /// [`Trainer::resume`]; [`Trainer::run_until`] advances it, [`Trainer::save`] checkpoints it.
 pub struct Trainer<'a> {
@@ -223,6 +114,8 @@ pub struct Trainer<'a> {
     env_factory: Option<Box<EnvFactory<'a>>>,
     /// Set from outside (a signal handler) to stop at the next step boundary.
     stop: Option<Arc<AtomicBool>>,
+    /// Resolve the updates' scalars every this many updates (see [`Trainer::set_metrics_every`]).
+    metrics_every: u64,
 }
 
 impl<'a> Trainer<'a> {
@@ -261,6 +154,7 @@ impl<'a> Trainer<'a> {
             last_checkpoint: None,
             env_factory: None,
             stop: None,
+            metrics_every: 1,
         }
     }
 
@@ -295,7 +189,22 @@ impl<'a> Trainer<'a> {
             last_checkpoint: None,
             env_factory: None,
             stop: None,
+            metrics_every: 1,
         })
+    }
+
+    /// The cadence [`Trainer::set_metrics_every`] should get for `device`: every update on CPU
+    /// (reading is free, and every update is checked for NaN), every 10th on a GPU (the files'
+    /// and Rerun's own cadence, so nothing they keep is lost).
+    pub fn default_metrics_every(device: &burn::tensor::Device) -> u64 {
+        if bc3_core::device::is_cpu(device) { 1 } else { 10 }
+    }
+
+    /// Reads the updates' scalars (and checks them for NaN) every `n`-th update only, emitting
+    /// [`Event::Update`] for those: each read waits for the device, so a GPU run wants ~10-100;
+    /// on CPU the read is free and the default 1 keeps every update. Training is unchanged.
+    pub fn set_metrics_every(&mut self, n: u64) {
+        self.metrics_every = n.max(1);
     }
 
     /// A flag that, once set (e.g. by a SIGINT/SIGTERM/SIGUSR1 handler), makes
@@ -332,6 +241,7 @@ impl<'a> Trainer<'a> {
             &self.buffer,
             factory,
             &self.config.bias,
+            step,
             seeding::derive(self.config.seed, Stream::Bias, step),
         )
         .map_err(|source| TrainError::Bias { step, source })
@@ -417,117 +327,128 @@ impl<'a> Trainer<'a> {
         Ok(())
     }
 
-    /// Advances to env step `until` (capped at `total_steps`), emitting events to `sink`.
+    /// Advances to env step `until` (capped at `total_steps`), emitting events to `sink`:
+    /// each env step is collect, learn, then the periodic work due at that step.
     pub fn run_until(&mut self, until: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
         let until = until.min(self.config.total_steps);
-        let space = self.env.action_space().clone();
         while self.state.step < until && !self.stop_requested() {
+            self.collect(sink)?;
             let step = self.state.step;
-            let action: Vec<f32> = if step < self.config.learning_starts {
-                let rng = &mut self.state.warmup_rng;
-                space
-                    .low
-                    .iter()
-                    .zip(&space.high)
-                    .map(|(l, h)| rng.random_range(*l..=*h) as f32)
-                    .collect()
-            } else {
-                timed(Phase::Act, || self.agent.act(&self.state.obs, true))
-            };
-            let pre_state = timed(Phase::BufferPush, || {
-                self.buffer.keeps_states().then(|| self.env.snapshot())
-            });
-            let s =
-                timed(Phase::EnvStep, || self.env.step(&action)).map_err(|source| TrainError::Env { step, source })?;
-            // Only termination stops bootstrapping: a time-limit truncation stores terminated = false.
-            timed(Phase::BufferPush, || {
-                self.buffer.push(Transition {
-                    obs: &self.state.obs,
-                    action: &action,
-                    reward: s.reward,
-                    next_obs: &s.obs,
-                    terminated: s.terminated,
-                    state: pre_state.as_ref(),
-                })
-            });
-            self.state.episode_return += s.reward;
-            self.state.episode_len += 1;
-            self.state.step += 1;
-            let step = self.state.step;
-            if s.done() {
-                timed(Phase::Sinks, || {
-                    sink.emit(&Event::Episode {
-                        step,
-                        ret: self.state.episode_return,
-                        len: self.state.episode_len,
-                    })
-                });
-                (self.state.episode_return, self.state.episode_len) = (0.0, 0);
-                // Every reset is its own stream (run seed, episode index), so a resumed run needs
-                // no hidden env RNG state and no two runs share a start state.
-                let reset = seeding::derive(self.config.seed, Stream::TrainReset, self.state.episodes);
-                self.state.obs = timed(Phase::EnvStep, || self.env.reset(Some(reset)));
-                self.state.episodes += 1;
-            } else {
-                self.state.obs = s.obs;
-            }
-
             if step > self.config.learning_starts {
-                for _ in 0..self.config.gradient_steps {
-                    let metrics = self.agent.update(&self.buffer);
-                    if let Some((name, value)) = metrics.non_finite() {
-                        return Err(TrainError::NonFinite {
-                            step,
-                            update: self.agent.updates(),
-                            name,
-                            value,
-                            last_good: self.last_checkpoint.clone(),
-                        });
-                    }
-                    let _t = time(Phase::Sinks);
-                    sink.emit(&Event::Update {
-                        step,
-                        update: self.agent.updates(),
-                        metrics,
-                    });
-                }
+                self.learn(step, sink)?;
             }
+            self.periodic(step, sink)?;
+        }
+        Ok(())
+    }
 
-            if self.config.eval_every > 0 && step.is_multiple_of(self.config.eval_every) {
-                let (mean, std, returns) = timed(Phase::Evaluation, || {
-                    evaluate(self.agent, self.eval_env, self.config.eval_episodes, self.config.seed)
-                })
-                .map_err(|source| TrainError::Env { step, source })?;
-                let _t = time(Phase::Sinks);
-                self.state.evaluations.push((step, mean));
-                sink.emit(&Event::Evaluation {
+    /// One env step: a uniform action during warm-up, else the agent's exploring one; stores
+    /// the transition and resets at episode ends.
+    fn collect(&mut self, sink: &mut dyn EventSink) -> Result<(), TrainError> {
+        let step = self.state.step;
+        let action: Vec<f32> = if step < self.config.learning_starts {
+            let space = self.env.action_space();
+            let rng = &mut self.state.warmup_rng;
+            space
+                .low
+                .iter()
+                .zip(&space.high)
+                .map(|(l, h)| rng.random_range(*l..=*h) as f32)
+                .collect()
+        } else {
+            timed(Phase::Act, || self.agent.act(&self.state.obs, true))
+        };
+        let pre_state = timed(Phase::BufferPush, || {
+            self.buffer.keeps_states().then(|| self.env.snapshot())
+        });
+        let s = timed(Phase::EnvStep, || self.env.step(&action)).map_err(|source| TrainError::Env { step, source })?;
+        // Only termination stops bootstrapping: a time-limit truncation stores terminated = false.
+        timed(Phase::BufferPush, || {
+            self.buffer.push(Transition {
+                obs: &self.state.obs,
+                action: &action,
+                reward: s.reward,
+                next_obs: &s.obs,
+                terminated: s.terminated,
+                state: pre_state.as_ref(),
+            })
+        });
+        self.state.episode_return += s.reward;
+        self.state.episode_len += 1;
+        self.state.step += 1;
+        if !s.done() {
+            self.state.obs = s.obs;
+            return Ok(());
+        }
+        let (step, ret, len) = (self.state.step, self.state.episode_return, self.state.episode_len);
+        timed(Phase::Sinks, || sink.emit(&Event::Episode { step, ret, len }));
+        (self.state.episode_return, self.state.episode_len) = (0.0, 0);
+        // Every reset is its own stream (run seed, episode index), so a resumed run needs
+        // no hidden env RNG state and no two runs share a start state.
+        let reset = seeding::derive(self.config.seed, Stream::TrainReset, self.state.episodes);
+        self.state.obs = timed(Phase::EnvStep, || self.env.reset(Some(reset)));
+        self.state.episodes += 1;
+        Ok(())
+    }
+
+    /// `gradient_steps` updates; every `metrics_every`-th one's scalars are read, checked for
+    /// NaN and emitted.
+    fn learn(&mut self, step: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
+        for _ in 0..self.config.gradient_steps {
+            let pending = self.agent.update(&self.buffer);
+            let update = self.agent.updates();
+            if !update.is_multiple_of(self.metrics_every) {
+                continue;
+            }
+            let metrics = timed(Phase::Sinks, || pending.resolve());
+            if let Some((name, value)) = metrics.non_finite() {
+                let last_good = self.last_checkpoint.clone();
+                return Err(TrainError::NonFinite {
                     step,
-                    mean,
-                    std,
-                    returns,
+                    update,
+                    name,
+                    value,
+                    last_good,
                 });
-                let elapsed = self.clock.0.elapsed().as_secs_f64();
-                sink.emit(&Event::Throughput {
-                    step,
-                    steps_per_s: (step - self.clock.1) as f64 / elapsed.max(1e-9),
-                });
-                self.clock = (Instant::now(), step);
             }
-            if self.config.video_every > 0 && step.is_multiple_of(self.config.video_every) {
-                let _t = time(Phase::Periodic);
-                let rollout = record_rollout(
-                    self.agent,
-                    self.eval_env,
-                    seeding::derive(self.config.seed, Stream::Video, 0),
-                )
-                .map_err(|source| TrainError::Env { step, source })?;
-                sink.emit(&Event::Rollout { step, rollout });
-            }
-            if self.config.bias_every > 0 && step.is_multiple_of(self.config.bias_every) {
-                let _t = time(Phase::Periodic);
-                let report = self.measure_bias()?;
-                sink.emit(&Event::Bias { step, report });
-            }
+            timed(Phase::Sinks, || sink.emit(&Event::Update { step, update, metrics }));
+        }
+        Ok(())
+    }
+
+    /// The work due at `step`: evaluation (and throughput), a recorded rollout, a bias measurement.
+    fn periodic(&mut self, step: u64, sink: &mut dyn EventSink) -> Result<(), TrainError> {
+        let due = |every: u64| every > 0 && step.is_multiple_of(every);
+        let env_error = |source| TrainError::Env { step, source };
+        if due(self.config.eval_every) {
+            let (episodes, seed) = (self.config.eval_episodes, self.config.seed);
+            let (mean, std, returns) = timed(Phase::Evaluation, || {
+                evaluate(self.agent, self.eval_env, episodes, seed)
+            })
+            .map_err(env_error)?;
+            let _t = time(Phase::Sinks);
+            self.state.evaluations.push((step, mean));
+            sink.emit(&Event::Evaluation {
+                step,
+                mean,
+                std,
+                returns,
+            });
+            let elapsed = self.clock.0.elapsed().as_secs_f64();
+            let steps_per_s = (step - self.clock.1) as f64 / elapsed.max(1e-9);
+            sink.emit(&Event::Throughput { step, steps_per_s });
+            self.clock = (Instant::now(), step);
+        }
+        if due(self.config.video_every) {
+            let _t = time(Phase::Periodic);
+            let seed = seeding::derive(self.config.seed, Stream::Video, 0);
+            let rollout = record_rollout(self.agent, self.eval_env, seed).map_err(env_error)?;
+            sink.emit(&Event::Rollout { step, rollout });
+        }
+        if due(self.config.bias_every) {
+            let _t = time(Phase::Periodic);
+            let report = self.measure_bias()?;
+            sink.emit(&Event::Bias { step, report });
         }
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! `bench ensemble`: forward + backward of the critic ensemble, stacked (one batched matmul per
 //! layer) against K separate MLPs, at K = 2, 5, 7 with Hopper and Humanoid input widths.
 
-use crate::median::median;
+use bc3_core::stats::median;
 use std::time::Instant;
 
 use anyhow::Result;

@@ -1,7 +1,7 @@
 //! `bench env`: env steps/s per task (random actions, one thread, median of repeats), beside
 //! the bare physics cost (`frame_skip` x `mj_step`) and Gymnasium measured in the same run.
 
-use crate::median::median;
+use bc3_core::stats::median;
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;

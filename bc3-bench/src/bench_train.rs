@@ -10,7 +10,7 @@
 //! full 1000 steps (the steady state of a policy that has learned to stay alive; a fresh
 //! policy's episodes are much shorter).
 
-use crate::median::median;
+use bc3_core::stats::median;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -117,6 +117,7 @@ fn measure(run: &RunConfig, device: &str, threads: usize, warmup: u64) -> Result
         )?;
         let t = &run.trainer;
         let mut trainer = Trainer::new(t.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut());
+        trainer.set_metrics_every(Trainer::default_metrics_every(&device));
         trainer.run_until(t.learning_starts + warmup, &mut Discard)?;
         let timed_steps = t.total_steps - trainer.step();
         let _ = phase::take();
@@ -281,7 +282,7 @@ pub fn run(args: &BenchTrainArgs) -> Result<()> {
             w.write_record(&rec)?;
         }
         let bytes = w.into_inner().context("writing the CSV")?;
-        crate::replay::write_atomic(path, &bytes)?;
+        bc3_core::write_atomic(path, &bytes)?;
         println!("\nwrote {}", path.display());
     }
     Ok(())

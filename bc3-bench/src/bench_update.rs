@@ -3,7 +3,7 @@
 //! 2 x 256, with 1 and 2 threads: median updates/s and peak RSS. Each thread count runs in a
 //! child process, because the thread pool is sized once per process.
 
-use crate::median::median;
+use bc3_core::stats::median;
 use std::process::Command;
 use std::time::Instant;
 
@@ -29,6 +29,9 @@ pub struct BenchUpdateArgs {
     /// Repeats; the median is reported.
     #[arg(long, default_value_t = 5)]
     repeats: usize,
+    /// Untimed updates first (a GPU compiles and autotunes its kernels during these).
+    #[arg(long, default_value_t = 5)]
+    warmup: usize,
     /// Variants to measure (`sac_k2_min`, `bc3_k5_mean`).
     #[arg(long, value_delimiter = ',', default_value = "sac_k2_min,bc3_k5_mean")]
     variants: Vec<String>,
@@ -79,6 +82,12 @@ fn filled_buffer(obs_dim: usize, act_dim: usize) -> ReplayBuffer {
 
 /// Refuses variant or shape names that no case has, naming the valid ones.
 fn check_names(args: &BenchUpdateArgs) -> Result<()> {
+    if args.iters == 0 || args.repeats == 0 {
+        bail!("--iters and --repeats must be at least 1");
+    }
+    for d in &args.devices {
+        device_by_name(d)?;
+    }
     for v in &args.variants {
         if !CASES.iter().any(|c| c.0 == v) {
             bail!("unknown variant '{v}'; valid: sac_k2_min, bc3_k5_mean");
@@ -110,15 +119,19 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
             let space = BoxSpace::new(vec![-1.0; act_dim], vec![1.0; act_dim]);
             let mut agent = AgentBuilder::new(config).build(obs_dim, &space, 0, &device)?;
             let buf = filled_buffer(obs_dim, act_dim);
-            for _ in 0..5 {
+            // Warm-up (and, on a GPU, kernel compilation and autotuning), then wait for it.
+            for _ in 0..args.warmup {
                 agent.update(&buf);
             }
+            agent.update(&buf).resolve();
             let rates: Vec<f64> = (0..args.repeats)
                 .map(|_| {
                     let t0 = Instant::now();
-                    for _ in 0..args.iters {
+                    for _ in 1..args.iters {
                         agent.update(&buf);
                     }
+                    // Reading the last update's scalars waits until the device has done them all.
+                    agent.update(&buf).resolve();
                     args.iters as f64 / t0.elapsed().as_secs_f64()
                 })
                 .collect();
@@ -165,6 +178,8 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
                 &args.iters.to_string(),
                 "--repeats",
                 &args.repeats.to_string(),
+                "--warmup",
+                &args.warmup.to_string(),
             ])
             .arg("--devices")
             .arg(args.devices.join(","))

@@ -10,6 +10,7 @@ use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
+use crate::run_dir::RunDir;
 use crate::sinks::files::append_bias;
 use crate::train::load_config;
 
@@ -44,8 +45,9 @@ pub struct BiasArgs {
 
 /// Runs the command.
 pub fn run(args: &BiasArgs) -> Result<()> {
-    let run = load_config(&args.run_dir.join("config.toml"), &[])?;
-    let path = args.run_dir.join("checkpoints").join("last.bc3");
+    let dir = RunDir::new(&args.run_dir);
+    let run = load_config(&dir.config(), &[])?;
+    let path = dir.checkpoint();
     let checkpoint = Checkpoint::load(&path)?;
     if !checkpoint.buffer.keeps_states() {
         bail!(
@@ -69,7 +71,7 @@ pub fn run(args: &BiasArgs) -> Result<()> {
     let env_id = run.env.clone();
     let factory = move || make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string());
     let step = checkpoint.state.step;
-    let r = measure_agent_bias(agent.as_ref(), &checkpoint.buffer, &factory, &config, args.seed)
+    let r = measure_agent_bias(agent.as_ref(), &checkpoint.buffer, &factory, &config, step, args.seed)
         .with_context(|| format!("measuring the bias of {}", path.display()))?;
     println!(
         "{} on {} at step {step}: estimate {:.2}; plain return {:.2} (+- {:.2} s.e.), bias {:+.2}; \
@@ -95,9 +97,8 @@ pub fn run(args: &BiasArgs) -> Result<()> {
         r.seconds
     );
     if !args.dry_run {
-        append_bias(&args.run_dir, step, &r)
-            .with_context(|| format!("writing {}", args.run_dir.join("bias.csv").display()))?;
-        println!("appended to {}", args.run_dir.join("bias.csv").display());
+        append_bias(dir.path(), &r).with_context(|| format!("writing {}", dir.file(RunDir::BIAS).display()))?;
+        println!("appended to {}", dir.file(RunDir::BIAS).display());
     }
     Ok(())
 }

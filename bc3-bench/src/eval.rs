@@ -9,8 +9,9 @@ use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
-use crate::replay::write_atomic;
+use crate::run_dir::RunDir;
 use crate::train::load_config;
+use bc3_core::write_atomic;
 
 /// Arguments of `eval`.
 #[derive(Debug, Args)]
@@ -30,8 +31,9 @@ pub struct EvalArgs {
 
 /// Runs the command.
 pub fn run(args: &EvalArgs) -> Result<()> {
-    let run = load_config(&args.run_dir.join("config.toml"), &[])?;
-    let checkpoint = Checkpoint::load(&args.run_dir.join("checkpoints").join("last.bc3"))?;
+    let dir = RunDir::new(&args.run_dir);
+    let run = load_config(&dir.config(), &[])?;
+    let checkpoint = Checkpoint::load(&dir.checkpoint())?;
     let device = device_by_name(&args.device)?;
     let mut env = make(&run.env, &EnvOptions::default())?;
     let space = env.action_space().clone();
@@ -41,10 +43,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let json = serde_json::json!({
         "step": checkpoint.state.step, "episodes": args.episodes, "mean": mean, "std": std, "returns": returns,
     });
-    write_atomic(
-        &args.run_dir.join("eval-checkpoint.json"),
-        serde_json::to_string_pretty(&json)?.as_bytes(),
-    )?;
+    write_atomic(&dir.eval_report(), serde_json::to_string_pretty(&json)?.as_bytes())?;
     println!(
         "{} on {} at step {}: {mean:.2} +- {std:.2} over {} episodes",
         run.agent.name, run.env, checkpoint.state.step, args.episodes

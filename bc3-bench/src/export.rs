@@ -13,8 +13,9 @@ use bc3_envs::{EnvOptions, make};
 use clap::Args;
 use safetensors::tensor::{Dtype, TensorView};
 
-use crate::replay::write_atomic;
+use crate::run_dir::RunDir;
 use crate::train::load_config;
+use bc3_core::write_atomic;
 
 /// The metadata's `format` value; bump it when the layout changes.
 pub const FORMAT: &str = "bc3-policy/1";
@@ -39,8 +40,9 @@ pub struct ExportArgs {
 
 /// Runs the command.
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let run = load_config(&args.run_dir.join("config.toml"), &[])?;
-    let path = args.run_dir.join("checkpoints").join("last.bc3");
+    let dir = RunDir::new(&args.run_dir);
+    let run = load_config(&dir.config(), &[])?;
+    let path = dir.checkpoint();
     if !path.is_file() {
         bail!(
             "{} has no checkpoint ({}): train it first, or give a run directory written by `train`",
@@ -100,10 +102,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
     let file = safetensors::serialize(views, Some(metadata)).context("encoding the safetensors file")?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.run_dir.join("policy.safetensors"));
+    let out = args.out.clone().unwrap_or_else(|| dir.exported_policy());
     write_atomic(&out, &file)?;
     println!(
         "wrote {} ({} tensors, {actor} actor of {actor_layers} layers, {} critics) from step {}",

@@ -9,12 +9,13 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
+use bc3_core::stats;
 use clap::Args;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::replay::write_atomic;
 use crate::results::{RunResults, algo_order, env_order, find_runs, mean_ci95_over_seeds, mean_std_over_seeds};
+use bc3_core::write_atomic;
 
 /// Arguments of `plot`.
 #[derive(Debug, Args)]
@@ -278,9 +279,7 @@ pub fn markdown_table(groups: &BTreeMap<(String, String), Vec<&RunResults>>) -> 
                 if finals.is_empty() {
                     return None;
                 }
-                let n = finals.len() as f64;
-                let mean = finals.iter().sum::<f64>() / n;
-                let std = (finals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+                let (mean, std) = (stats::mean(&finals), stats::std(&finals));
                 let max_of_mean = mean_std_over_seeds(&curves)
                     .iter()
                     .map(|p| p.1)

@@ -48,20 +48,6 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path, what: &str) -> Result<T>
     })
 }
 
-/// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(
-        ".{}.tmp",
-        path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
-    ));
-    fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
 /// The precision actions are applied at (Gymnasium computes in the action array's dtype).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Dtype {
@@ -105,7 +91,7 @@ pub fn run(env_id: &str, state: &Path, actions: &Path, out: &Path, dtype: Dtype)
         }
     }
     let n = steps.len();
-    write_atomic(out, &serde_json::to_vec_pretty(&Trajectory { steps })?)?;
+    bc3_core::write_atomic(out, &serde_json::to_vec_pretty(&Trajectory { steps })?)?;
     println!(
         "{env_id}: {n} of {} actions replayed, written to {}",
         actions.len(),

@@ -13,8 +13,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use crate::plot::plot_runs;
-use crate::replay::write_atomic;
-use crate::results::{RunResults, algo_order, ci95_half_width, find_runs, t975};
+use bc3_core::stats;
+use bc3_core::write_atomic;
+
+use crate::results::{RunResults, algo_order, find_runs};
 
 /// Arguments of `report`.
 #[derive(Debug, Args)]
@@ -33,8 +35,7 @@ const FINAL_EVALS: usize = 5;
 
 /// `(mean, 95% CI half-width)` of `values` over seeds (Student's t).
 fn ci(values: &[f64]) -> (f64, f64) {
-    let mean = values.iter().sum::<f64>() / values.len().max(1) as f64;
-    (mean, ci95_half_width(values))
+    (stats::mean(values), stats::ci95_half_width(values))
 }
 
 fn fmt_ci((m, h): (f64, f64), digits: usize) -> String {
@@ -44,7 +45,8 @@ fn fmt_ci((m, h): (f64, f64), digits: usize) -> String {
 /// Per-seed final return: the mean of the last [`FINAL_EVALS`] evaluations.
 fn final_return(r: &RunResults) -> Option<f64> {
     let tail = &r.eval[r.eval.len().saturating_sub(FINAL_EVALS)..];
-    (!tail.is_empty()).then(|| tail.iter().map(|e| e.1).sum::<f64>() / tail.len() as f64)
+    let tail: Vec<f64> = tail.iter().map(|e| e.1).collect();
+    (!tail.is_empty()).then(|| stats::mean(&tail))
 }
 
 /// Welch's 95% CI of `mean(a) - mean(b)`: `(difference, half-width)`.
@@ -52,16 +54,13 @@ fn diff_ci(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
     if a.len() < 2 || b.len() < 2 {
         return None;
     }
-    let stats = |v: &[f64]| {
-        let n = v.len() as f64;
-        let m = v.iter().sum::<f64>() / n;
-        (m, v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) / n, n)
-    };
-    let ((ma, sa, na), (mb, sb, nb)) = (stats(a), stats(b));
+    // (mean, squared standard error, n)
+    let moments = |v: &[f64]| (stats::mean(v), stats::sample_var(v) / v.len() as f64, v.len() as f64);
+    let ((ma, sa, na), (mb, sb, nb)) = (moments(a), moments(b));
     let se2 = sa + sb;
     // Welch-Satterthwaite degrees of freedom, rounded down (conservative).
     let df = se2.powi(2) / (sa.powi(2) / (na - 1.0) + sb.powi(2) / (nb - 1.0)).max(1e-300);
-    Some((ma - mb, t975(df.floor().max(1.0) as usize) * se2.sqrt()))
+    Some((ma - mb, stats::t975(df.floor().max(1.0) as usize) * se2.sqrt()))
 }
 
 /// The verdict on "x > 0" (or "x < 0" with `positive = false`) from a 95% CI.

@@ -6,6 +6,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use bc3_core::stats;
 
 /// One run directory's results.
 #[derive(Debug, Clone)]
@@ -22,32 +23,36 @@ pub struct RunResults {
     pub bias: Vec<BiasRow>,
 }
 
-pub use crate::sinks::files::BiasRecord as BiasRow;
+use crate::run_dir::RunDir;
+use crate::sinks::files::EvalRow;
+/// A row of `bias.csv`: a measurement without its pairs.
+pub use bc3_agents::BiasReport as BiasRow;
 
-fn csv_rows(path: &Path) -> Result<Vec<Vec<String>>> {
-    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(text
-        .lines()
-        .skip(1)
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| l.split(',').map(str::to_owned).collect())
-        .collect())
-}
-
-fn field<T: std::str::FromStr>(row: &[String], i: usize, path: &Path, line: usize) -> Result<T> {
-    row.get(i).and_then(|v| v.trim().parse().ok()).with_context(|| {
-        format!(
-            "{} line {}: column {} is missing or not a number",
-            path.display(),
-            line + 2,
-            i + 1
-        )
-    })
+/// Every row of the CSV file `path` as `T` (its header names `T`'s fields), or which row is not.
+fn read_rows<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+    let mut reader = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    reader
+        .deserialize::<T>()
+        .enumerate()
+        .map(|(i, row)| {
+            row.with_context(|| {
+                format!(
+                    "{} row {}: not a row of this bc3 version's {} (columns: {})",
+                    path.display(),
+                    i + 1,
+                    path.file_name()
+                        .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+                    std::any::type_name::<T>().rsplit("::").next().unwrap_or("?")
+                )
+            })
+        })
+        .collect()
 }
 
 /// Reads one run directory (`config.toml`, `eval.csv`, optional `bias.csv`).
 pub fn read_run(dir: &Path) -> Result<RunResults> {
-    let config_path = dir.join("config.toml");
+    let run_dir = RunDir::new(dir);
+    let config_path = run_dir.config();
     let text = fs::read_to_string(&config_path)
         .with_context(|| format!("{} is not a run directory (no readable config.toml)", dir.display()))?;
     let config: toml::Table = toml::from_str(&text).with_context(|| format!("invalid {}", config_path.display()))?;
@@ -70,28 +75,21 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         .and_then(|v| v.as_integer())
         .and_then(|v| u64::try_from(v).ok())
         .with_context(|| format!("{}: no trainer.seed", config_path.display()))?;
-    let eval_path = dir.join("eval.csv");
-    let mut eval = Vec::new();
-    if eval_path.is_file() {
-        for (i, row) in csv_rows(&eval_path)?.iter().enumerate() {
-            eval.push((field(row, 0, &eval_path, i)?, field(row, 1, &eval_path, i)?));
-        }
-    }
-    let bias_path = dir.join("bias.csv");
-    let mut bias = Vec::new();
-    if bias_path.is_file() {
-        let mut reader =
-            csv::Reader::from_path(&bias_path).with_context(|| format!("reading {}", bias_path.display()))?;
-        for (i, row) in reader.deserialize::<BiasRow>().enumerate() {
-            bias.push(row.with_context(|| {
-                format!(
-                    "{} row {}: not a bias.csv row of this bc3 version (columns: the fields of BiasRecord)",
-                    bias_path.display(),
-                    i + 1
-                )
-            })?);
-        }
-    }
+    let eval_path = run_dir.file(RunDir::EVAL);
+    let eval = if eval_path.is_file() {
+        read_rows::<EvalRow>(&eval_path)?
+            .into_iter()
+            .map(|r| (r.step, r.mean))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let bias_path = run_dir.file(RunDir::BIAS);
+    let bias = if bias_path.is_file() {
+        read_rows::<BiasRow>(&bias_path)?
+    } else {
+        Vec::new()
+    };
     Ok(RunResults {
         algo,
         env,
@@ -126,7 +124,7 @@ pub fn find_runs(roots: &[PathBuf]) -> Result<Vec<RunResults>> {
 }
 
 fn collect_dirs(dir: &Path, out: &mut Vec<PathBuf>, depth: usize) -> Result<()> {
-    if dir.join("config.toml").is_file() {
+    if RunDir::new(dir).is_run() {
         out.push(dir.to_owned());
         return Ok(());
     }
@@ -158,34 +156,8 @@ fn common_steps(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, Vec<f64>)> {
 pub fn mean_std_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
     common_steps(curves)
         .into_iter()
-        .map(|(step, vs)| {
-            let n = vs.len() as f64;
-            let mean = vs.iter().sum::<f64>() / n;
-            let var = vs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-            (step, mean, var.sqrt())
-        })
+        .map(|(step, vs)| (step, stats::mean(&vs), stats::std(&vs)))
         .collect()
-}
-
-/// Student's t quantile `t_{0.975, df}` (two-sided 95%), for df = 1..30; 1.96 beyond.
-pub fn t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-    ];
-    T.get(df.wrapping_sub(1)).copied().unwrap_or(1.96)
-}
-
-/// Half-width of the 95% confidence interval of a mean of `values` (Student's t, ddof 1);
-/// 0 for fewer than two values.
-pub fn ci95_half_width(values: &[f64]) -> f64 {
-    let n = values.len();
-    if n < 2 {
-        return 0.0;
-    }
-    let mean = values.iter().sum::<f64>() / n as f64;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    t975(n - 1) * (var / n as f64).sqrt()
 }
 
 /// A quantity averaged over seeds at the env steps every seed has, with the 95% confidence
@@ -193,7 +165,7 @@ pub fn ci95_half_width(values: &[f64]) -> f64 {
 pub fn mean_ci95_over_seeds(curves: &[Vec<(u64, f64)>]) -> Vec<(u64, f64, f64)> {
     common_steps(curves)
         .into_iter()
-        .map(|(step, vs)| (step, vs.iter().sum::<f64>() / vs.len() as f64, ci95_half_width(&vs)))
+        .map(|(step, vs)| (step, stats::mean(&vs), stats::ci95_half_width(&vs)))
         .collect()
 }
 
@@ -233,8 +205,6 @@ mod tests {
     #[test]
     fn ci95_matches_students_t() {
         // [1, 2, 3]: mean 2, s = 1, t_{0.975, 2} = 4.303: half-width 4.303 / sqrt(3).
-        assert!((ci95_half_width(&[1.0, 2.0, 3.0]) - 4.303 / 3f64.sqrt()).abs() < 1e-12);
-        assert_eq!(ci95_half_width(&[5.0]), 0.0);
         let m = mean_ci95_over_seeds(&[vec![(10, 1.0)], vec![(10, 3.0)]]);
         assert_eq!(m.len(), 1);
         assert!((m[0].2 - 12.706 * 1.0).abs() < 1e-9, "{m:?}");

@@ -8,6 +8,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
+use crate::run_dir::RunDir;
+
 /// The held lock; dropping it releases the directory.
 #[derive(Debug)]
 pub struct RunLock {
@@ -17,7 +19,7 @@ pub struct RunLock {
 impl RunLock {
     /// Locks `dir` (which must exist) for this process, or says who holds it.
     pub fn acquire(dir: &Path) -> Result<Self> {
-        let path = dir.join(".lock");
+        let path = RunDir::new(dir).lock();
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)

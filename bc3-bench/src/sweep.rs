@@ -20,8 +20,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Deserialize;
 
-use crate::replay::write_atomic;
+use crate::run_dir::RunDir;
 use crate::train::load_config;
+use bc3_core::write_atomic;
 
 /// Arguments of `sweep`.
 #[derive(Debug, Args)]
@@ -91,9 +92,10 @@ pub enum CellState {
 impl Cell {
     /// Finished, resumable or to do, from what is in its run directory.
     pub fn state(&self) -> CellState {
-        if self.run_dir.join("summary.json").is_file() {
+        let dir = RunDir::new(&self.run_dir);
+        if dir.is_finished() {
             CellState::Finished
-        } else if self.run_dir.join("checkpoints").join("last.bc3").is_file() {
+        } else if dir.has_checkpoint() {
             CellState::Resumable
         } else {
             CellState::Todo

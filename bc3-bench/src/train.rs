@@ -8,15 +8,16 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
-use bc3_agents::{AgentBuilder, Checkpoint, EventSink, RunConfig, TrainError, Trainer};
+use bc3_agents::{AgentBuilder, Checkpoint, EventSink, Fanout, RunConfig, TrainError, Trainer};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
-use crate::replay::write_atomic;
+use crate::run_dir::RunDir;
 use crate::run_lock::RunLock;
 use crate::sinks::files::truncate_to_marks;
 use crate::sinks::{FileSink, ProgressSink, RerunMode, RerunSink};
+use bc3_core::write_atomic;
 
 /// Exit status of a `train` or `sweep` stopped by SIGINT, SIGTERM or SIGUSR1 after writing its
 /// checkpoint (BSD's EX_TEMPFAIL: "try again later"); the run resumes with `--resume`.
@@ -63,9 +64,13 @@ pub struct TrainArgs {
     /// Replace an existing run directory.
     #[arg(long)]
     force: bool,
-    /// Backend: flex or ndarray.
+    /// Backend: flex or ndarray (CPU), wgpu[:N] or cuda[:N] in a build with that feature.
     #[arg(long, default_value = "flex")]
     device: String,
+    /// Read the updates' scalars every N-th update (default: 1 on CPU, 10 on a GPU, where
+    /// each read waits for the device). Changes what is logged, never the training.
+    #[arg(long)]
+    metrics_every: Option<u64>,
     /// Worker threads for the network products, optimiser and bias rollouts (0: one per core).
     /// A given thread count always gives the same results.
     #[arg(long, default_value_t = 0)]
@@ -126,25 +131,6 @@ fn apply_override(table: &mut toml::Table, item: &str) -> Result<()> {
     Ok(())
 }
 
-/// Sends each event to several borrowed sinks.
-struct Fanout<'a>(Vec<&'a mut dyn EventSink>);
-
-impl EventSink for Fanout<'_> {
-    fn emit(&mut self, event: &bc3_agents::Event) {
-        for sink in self.0.iter_mut() {
-            sink.emit(event);
-        }
-    }
-
-    fn sync(&mut self) -> std::result::Result<bc3_agents::SinkMarks, String> {
-        let mut marks = bc3_agents::SinkMarks::new();
-        for sink in self.0.iter_mut() {
-            marks.extend(sink.sync()?);
-        }
-        Ok(marks)
-    }
-}
-
 /// Runs the command.
 pub fn run(args: &TrainArgs) -> Result<()> {
     with_threads(args.threads, || run_in_pool(args))
@@ -178,7 +164,9 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
                 bail!("--resume {}: no such run directory", dir.display());
             }
             lock = Some(RunLock::acquire(dir)?);
-            (dir.clone(), load_config(&dir.join("config.toml"), &[])?)
+            let dir = RunDir::new(dir);
+            let run = load_config(&dir.config(), &[])?;
+            (dir, run)
         }
         (None, Some(path)) => {
             let mut run = load_config(path, &args.overrides)?;
@@ -216,22 +204,22 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
                 fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
                 drop(held);
             }
-            fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("creating {}", dir.display()))?;
+            let dir = RunDir::new(dir);
+            fs::create_dir_all(dir.checkpoints()).with_context(|| format!("creating {}", dir.path().display()))?;
             (dir, run)
         }
         (None, None) => bail!("give a config file, or --resume RUN_DIR"),
     };
     if lock.is_none() {
-        lock = Some(RunLock::acquire(&run_dir)?);
-        write_atomic(&run_dir.join("config.toml"), toml::to_string_pretty(&run)?.as_bytes())?;
+        lock = Some(RunLock::acquire(run_dir.path())?);
+        write_atomic(&run_dir.config(), toml::to_string_pretty(&run)?.as_bytes())?;
     }
     let _lock = lock;
     if args.resume.is_some() && args.steps.is_some() {
         run.trainer.total_steps = args.steps.unwrap_or(run.trainer.total_steps);
         run.validate()
-            .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.display()))?;
+            .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.path().display()))?;
     }
-    crate::sinks::rerun::check_mode(&args.rerun)?;
     if let Some(warning) = bc3_core::blas::missing_mkl_warning() {
         eprintln!("warning: {warning}");
     }
@@ -241,7 +229,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     let space = env.action_space().clone();
     let mut agent =
         AgentBuilder::new(run.agent.clone()).build(env.observation_space().dim(), &space, run.trainer.seed, &device)?;
-    let checkpoint_path = run_dir.join("checkpoints").join("last.bc3");
+    let checkpoint_path = run_dir.checkpoint();
     let mut trainer = if args.resume.is_some() {
         let checkpoint = Checkpoint::load(&checkpoint_path)?;
         // Rows written after the checkpoint are written again from it: cut them first.
@@ -250,18 +238,23 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         }
         let mut t = Trainer::resume(checkpoint, agent.as_mut(), env.as_mut(), eval_env.as_mut())?;
         t.set_total_steps(run.trainer.total_steps);
-        eprintln!("resuming {} at step {}", run_dir.display(), t.step());
+        eprintln!("resuming {} at step {}", run_dir.path().display(), t.step());
         t
     } else {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
     trainer.set_stop_flag(stop_on_signals()?);
+    trainer.set_metrics_every(
+        args.metrics_every
+            .unwrap_or_else(|| Trainer::default_metrics_every(&device)),
+    );
     let (started, first_step, first_update) = (std::time::Instant::now(), trainer.step(), trainer.agent().updates());
     let env_id = run.env.clone();
     trainer.set_env_factory(Box::new(move || {
         make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
     }));
     let recording = run_dir
+        .path()
         .file_name()
         .map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
     let mut rerun = RerunSink::new(&args.rerun, &run_dir, &recording, 10)?;
@@ -287,7 +280,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         return Err(Stopped(format!(
             "stopped by a signal at env step {step}; checkpoint written to {}; resume with: bc3-bench train --resume {}",
             checkpoint.display(),
-            run_dir.display()
+            run_dir.path().display()
         ))
         .into());
     }
@@ -314,16 +307,13 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         "threads": rayon::current_num_threads(),
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
     });
-    write_atomic(
-        &run_dir.join("summary.json"),
-        serde_json::to_string_pretty(&json)?.as_bytes(),
-    )?;
+    write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
     println!(
         "{}: {} steps, final evaluation {:?}; results in {}{}",
         run.agent.name,
         summary.steps,
         final_eval,
-        run_dir.display(),
+        run_dir.path().display(),
         recorded.map_or_else(String::new, |p| format!(" (Rerun recording {p})"))
     );
     Ok(())

@@ -10,6 +10,7 @@
 //! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]).
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
+//! - [`stats`]: mean, std, median and 95% intervals, defined once for every report.
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 //! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
@@ -20,6 +21,7 @@ pub use burn;
 pub mod activation;
 pub mod actor;
 pub mod aggregate;
+pub mod atomic_write;
 pub mod blas;
 pub mod device;
 pub mod ensemble;
@@ -33,10 +35,12 @@ pub mod phase;
 pub mod polyak;
 pub mod replay;
 pub mod seeding;
+pub mod stats;
 
 pub use activation::Activation;
 pub use actor::{DeterministicActor, PolicySample, SquashedGaussianActor};
 pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
+pub use atomic_write::{WriteError, write_atomic, write_atomic_with};
 pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};

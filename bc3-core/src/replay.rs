@@ -240,8 +240,13 @@ impl ReplayBuffer {
         }
     }
 
-    /// Gathers the rows straight into tensors on `device`.
+    /// Gathers the rows straight into tensors on `device`: one host-to-device transfer on a
+    /// GPU (every column packed in one buffer, split on the device), a tensor per column on
+    /// CPU, where a transfer is a move.
     pub fn gather(&self, idx: &SampleIndices, device: &Device) -> Batch {
+        if !crate::device::is_cpu(device) {
+            return self.gather_packed(idx, device);
+        }
         let (o, a, b) = (self.obs_dim, self.act_dim, idx.rows.len());
         let mut obs = Vec::with_capacity(b * o);
         let mut next_obs = Vec::with_capacity(b * o);
@@ -265,6 +270,48 @@ impl ReplayBuffer {
                 .weights
                 .as_ref()
                 .map(|w| Tensor::from_data(TensorData::new(w.clone(), [idx.members, idx.batch]), device)),
+            mode: idx.mode,
+            members: idx.members,
+            batch: idx.batch,
+        }
+    }
+
+    /// [`ReplayBuffer::gather`] for accelerators: `[obs | next_obs | actions | rewards |
+    /// not_done | weights]` in one flat host buffer, one transfer, views on the device.
+    fn gather_packed(&self, idx: &SampleIndices, device: &Device) -> Batch {
+        let (o, a, b) = (self.obs_dim, self.act_dim, idx.rows.len());
+        let weights = idx.weights.as_deref().unwrap_or(&[]);
+        let mut packed = Vec::with_capacity(b * (2 * o + a + 2) + weights.len());
+        for &i in &idx.rows {
+            packed.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
+        }
+        for &i in &idx.rows {
+            packed.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+        }
+        for &i in &idx.rows {
+            packed.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+        }
+        packed.extend(idx.rows.iter().map(|&i| self.rewards[i]));
+        packed.extend(idx.rows.iter().map(|&i| 1.0 - self.terminated[i]));
+        packed.extend_from_slice(weights);
+        let len = packed.len();
+        let all: Tensor<1> = Tensor::from_data(TensorData::new(packed, [len]), device);
+        let mut at = 0;
+        let mut take = |n: usize| {
+            let part = all.clone().slice(at..at + n);
+            at += n;
+            part
+        };
+        Batch {
+            obs: take(b * o).reshape([b, o]),
+            next_obs: take(b * o).reshape([b, o]),
+            actions: take(b * a).reshape([b, a]),
+            rewards: take(b),
+            not_done: take(b),
+            weights: idx
+                .weights
+                .as_ref()
+                .map(|w| take(w.len()).reshape([idx.members, idx.batch])),
             mode: idx.mode,
             members: idx.members,
             batch: idx.batch,
@@ -371,6 +418,28 @@ mod tests {
         for (r, &i) in idx.rows.iter().enumerate() {
             assert_eq!(obs[2 * r], i as f32);
             assert_eq!(nd[r], if i % 7 == 3 { 0.0 } else { 1.0 });
+        }
+    }
+
+    #[test]
+    fn the_one_transfer_gather_holds_the_same_rows() {
+        let mut buf = ReplayBuffer::new(100, 2, 1, false);
+        fill(&mut buf, 40);
+        let flat = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        let flat1 = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap();
+        for mode in [BaggingMode::Independent, BaggingMode::Shared, BaggingMode::Bootstrap] {
+            let idx = buf.sample_indices(mode, 3, 8, &mut ChaCha8Rng::seed_from_u64(4));
+            let (a, b) = (
+                buf.gather(&idx, &Device::flex()),
+                buf.gather_packed(&idx, &Device::flex()),
+            );
+            assert_eq!(flat(a.obs.clone()), flat(b.obs.clone()), "{mode:?}");
+            assert_eq!(b.obs.dims(), a.obs.dims());
+            assert_eq!(flat(a.next_obs), flat(b.next_obs));
+            assert_eq!(flat(a.actions), flat(b.actions));
+            assert_eq!(flat1(a.rewards), flat1(b.rewards));
+            assert_eq!(flat1(a.not_done), flat1(b.not_done));
+            assert_eq!(a.weights.map(flat), b.weights.map(flat), "{mode:?}");
         }
     }
 }

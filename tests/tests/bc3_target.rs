@@ -3,12 +3,11 @@
 //! `y_kj = r_kj + gamma (1 - terminated_kj) (rule_i Qbar_i(s'_kj, a'_kj) - alpha log pi(a'_kj | s'_kj))`
 //! for every member k, every row j of k's own mini-batch, and the rule over ALL K target critics i.
 
-use bc3_agents::critics::Critics;
-use bc3_agents::{AgentConfig, Temperature};
+use bc3_agents::{Alpha, soft_target};
 use bc3_core::burn::tensor::{Device, Tensor, TensorData};
 use bc3_core::{
-    Activation, Aggregate, AggregateCtx, AggregateRule, BaggingMode, CriticEnsemble, ReplayBuffer,
-    SquashedGaussianActor, Transition,
+    Activation, Aggregate, AggregateCtx, AggregateRule, BaggingMode, CriticEnsemble, CriticEnsembleConfig,
+    ReplayBuffer, SquashedGaussianActor, Transition,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -95,24 +94,9 @@ fn targets(rule_name: &str, rule: Box<dyn Aggregate>) -> (Vec<f64>, Vec<f64>, Ve
     let device = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let buffer = random_buffer(&mut rng);
-    let config = AgentConfig {
-        members: K,
-        hidden: vec![7, 3],
-        batch_size: N,
-        temperature: Temperature::Fixed { alpha: ALPHA },
-        ..AgentConfig::bc3()
-    };
-    let mut critics = Critics::new(&config, (OBS, ACT), 3, &device, rule, Box::new(AggregateRule::Mean));
-    // Targets that differ from the online critics' init (target = online at t = 0 otherwise).
-    critics.target = Critics::new(
-        &config,
-        (OBS, ACT),
-        4,
-        &device,
-        Box::new(AggregateRule::Mean),
-        Box::new(AggregateRule::Mean),
-    )
-    .online;
+    let target = CriticEnsembleConfig::new(K, OBS, ACT)
+        .with_hidden(vec![7, 3])
+        .init(&mut ChaCha8Rng::seed_from_u64(4), &device);
     let actor = SquashedGaussianActor::new(
         OBS,
         &[8],
@@ -126,8 +110,9 @@ fn targets(rule_name: &str, rule: Box<dyn Aggregate>) -> (Vec<f64>, Vec<f64>, Ve
     let batch = buffer.gather(&idx, &device);
     let eps: Vec<f32> = (0..K * N * ACT).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
     let eps_t = Tensor::<2>::from_data(TensorData::new(eps.clone(), [K * N, ACT]), &device);
-    let y: Vec<f64> = critics
-        .soft_target(&actor, &batch, eps_t, ALPHA, GAMMA)
+    let mut ctx = AggregateCtx::new(0);
+    let alpha = Alpha::Host(ALPHA);
+    let y: Vec<f64> = soft_target(&target, rule.as_ref(), &mut ctx, &actor, &batch, eps_t, &alpha, GAMMA)
         .into_data()
         .iter::<f32>()
         .map(f64::from)
@@ -151,7 +136,7 @@ fn targets(rule_name: &str, rule: Box<dyn Aggregate>) -> (Vec<f64>, Vec<f64>, Ve
             let a: Vec<f64> = s.action.into_data().iter::<f32>().map(f64::from).collect();
             let log_pi = f64::from(s.log_prob.into_data().iter::<f32>().next().unwrap());
             let input: Vec<f64> = next.iter().map(|v| f64::from(*v)).chain(a).collect();
-            let q: Vec<f64> = (0..K).map(|m| q_member(&critics.target, m, &input)).collect();
+            let q: Vec<f64> = (0..K).map(|m| q_member(&target, m, &input)).collect();
             let not_done = if buffer.terminated(i) { 0.0 } else { 1.0 };
             naive.push(
                 f64::from(buffer.reward(i)) + GAMMA * not_done * (reference_rule(rule_name, &q) - ALPHA * log_pi),

@@ -3,7 +3,8 @@
 //! and the measurement running inside training for a real agent.
 
 use bc3_agents::{
-    AgentBuilder, AgentConfig, BatchPolicy, BiasConfig, Event, MemorySink, Trainer, TrainerConfig, measure_bias,
+    AgentBuilder, AgentConfig, BatchPolicy, BiasConfig, BiasTask, Event, MemorySink, Trainer, TrainerConfig,
+    measure_bias,
 };
 use bc3_core::{BoxSpace, Env, EnvError, ReplayBuffer, SimState, Step, Transition, device_by_name};
 use bc3_envs::{EnvOptions, make};
@@ -186,7 +187,18 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
             })
             .collect()
     };
-    let r = measure_bias(&buffer, &estimate, &Uniform, &chain_factory, GAMMA, alpha, &config, 9).unwrap();
+    let r = measure_bias(&BiasTask {
+        buffer: &buffer,
+        estimate: &estimate,
+        policy: &Uniform,
+        make_env: &chain_factory,
+        gamma: GAMMA,
+        alpha,
+        config: &config,
+        step: 0,
+        seed: 9,
+    })
+    .unwrap();
     assert_eq!((r.pairs, r.rollouts, r.per_pair.len()), (300, 8, 300));
 
     let (mut diff, mut var, mut analytic_mean) = (0.0, 0.0, 0.0);
@@ -253,7 +265,18 @@ fn a_deterministic_policy_gives_the_exact_value() {
         max_steps: 0,
     };
     let zero = |_: &[f32], _: &[f32], n: usize| vec![0.0; n];
-    let r = measure_bias(&buffer, &zero, &Constant(0.5), &chain_factory, GAMMA, 0.0, &config, 1).unwrap();
+    let r = measure_bias(&BiasTask {
+        buffer: &buffer,
+        estimate: &zero,
+        policy: &Constant(0.5),
+        make_env: &chain_factory,
+        gamma: GAMMA,
+        alpha: 0.0,
+        config: &config,
+        step: 0,
+        seed: 1,
+    })
+    .unwrap();
     for p in &r.per_pair {
         let t = buffer.state(p.index).unwrap().elapsed_steps;
         let q = 1.0 + f64::from(buffer.action(p.index)[0]) + 1.5 * geometric(H - t - 1);
@@ -288,9 +311,19 @@ fn results_do_not_depend_on_lanes_or_threads() {
             threads,
             max_steps: 0,
         };
-        measure_bias(&buffer, &zero, &Uniform, &chain_factory, GAMMA, 0.1, &config, 3)
-            .unwrap()
-            .per_pair
+        measure_bias(&BiasTask {
+            buffer: &buffer,
+            estimate: &zero,
+            policy: &Uniform,
+            make_env: &chain_factory,
+            gamma: GAMMA,
+            alpha: 0.1,
+            config: &config,
+            step: 0,
+            seed: 3,
+        })
+        .unwrap()
+        .per_pair
     };
     let a = run(5, 1);
     assert_eq!(a, run(64, 2));
@@ -300,9 +333,19 @@ fn results_do_not_depend_on_lanes_or_threads() {
 /// The message `measure_bias` refuses `buffer` under `config` with.
 fn refusal(buffer: &ReplayBuffer, config: &BiasConfig) -> String {
     let zero = |_: &[f32], _: &[f32], n: usize| vec![0.0; n];
-    measure_bias(buffer, &zero, &Constant(0.0), &chain_factory, GAMMA, 0.0, config, 0)
-        .unwrap_err()
-        .to_string()
+    measure_bias(&BiasTask {
+        buffer,
+        estimate: &zero,
+        policy: &Constant(0.0),
+        make_env: &chain_factory,
+        gamma: GAMMA,
+        alpha: 0.0,
+        config,
+        step: 0,
+        seed: 0,
+    })
+    .unwrap_err()
+    .to_string()
 }
 
 #[test]

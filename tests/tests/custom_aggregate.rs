@@ -97,7 +97,7 @@ fn a_user_rule_replaces_the_target_rule_through_the_agent_builder() {
         });
     }
     for _ in 0..3 {
-        let m = agent.update(&buffer);
+        let m = agent.update(&buffer).resolve();
         assert!(m.critic_loss.is_finite());
     }
     assert_eq!(

@@ -154,6 +154,12 @@ fn foreign_and_corrupted_checkpoints_are_refused_and_nothing_is_overwritten() {
     std::fs::write(&bad, &original[..original.len() - 100]).unwrap();
     let err = Checkpoint::load(&bad).unwrap_err().to_string();
     assert!(err.contains("truncated"), "{err}");
+    // A bincode-era file (formats 1-3) is refused with what to do, not read as garbage.
+    let mut old = b"BC3CKPT3".to_vec();
+    old.extend_from_slice(&original[8..]);
+    std::fs::write(&bad, &old).unwrap();
+    let err = Checkpoint::load(&bad).unwrap_err().to_string();
+    assert!(err.contains("format 3") && err.contains("start it again"), "{err}");
     std::fs::write(&bad, b"not a checkpoint").unwrap();
     assert!(
         Checkpoint::load(&bad)

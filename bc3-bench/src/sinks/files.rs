@@ -1,87 +1,139 @@
-//! The run directory's CSV files: `metrics.csv` (per-update scalars, every `decimate`-th
-//! update), `episodes.csv`, `eval.csv` (step, mean, std, every episode's return), and for runs
-//! that measure it `bias.csv` (one row per measurement) with `bias-pairs.csv` (every pair).
+//! The run directory's CSV files, each row a serde struct written by the `csv` crate:
+//! `metrics.csv` ([`MetricsRow`], every `decimate`-th update), `episodes.csv` ([`EpisodeRow`]),
+//! `eval.csv` ([`EvalRow`]), and for runs that measure it `bias.csv` (a [`BiasReport`] per
+//! measurement) with `bias-pairs.csv` (a [`bc3_agents::PairValue`] per pair).
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use bc3_agents::{BiasReport, Event, EventSink, PairValue};
+use bc3_agents::{BiasReport, Event, EventSink};
+use serde::{Deserialize, Serialize};
+
+use crate::run_dir::RunDir;
+
+/// One row of `metrics.csv`: an update's scalars (empty cells where a family has none).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Env step.
+    pub step: u64,
+    /// Updates done.
+    pub update: u64,
+    /// Mean over members of 0.5 * MSE to the Bellman target.
+    pub critic_loss: f64,
+    /// Actor loss (empty on TD3's delayed updates).
+    pub actor_loss: Option<f64>,
+    /// Temperature loss (learned temperature only).
+    pub alpha_loss: Option<f64>,
+    /// Temperature (stochastic family).
+    pub alpha: Option<f64>,
+    /// Mean critic estimate on the batch.
+    pub q_mean: f64,
+    /// Policy entropy estimate (stochastic family).
+    pub entropy: Option<f64>,
+}
+
+/// One row of `episodes.csv`: a finished training episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// Env step at its end.
+    pub step: u64,
+    /// Undiscounted return.
+    #[serde(rename = "return")]
+    pub ret: f64,
+    /// Steps.
+    pub length: u32,
+}
+
+/// One row of `eval.csv`: an evaluation of the deterministic policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    /// Env step.
+    pub step: u64,
+    /// Mean return over the episodes.
+    pub mean: f64,
+    /// Their std (ddof 0).
+    pub std: f64,
+    /// Every episode's return, `;`-separated.
+    pub returns: String,
+}
+
+/// An appending CSV writer on one run file.
+type Rows = csv::Writer<File>;
 
 /// Appends events to the run directory's CSV files (appending, so a resumed run continues
 /// them). A write error is reported once on stderr and never stops training.
 pub struct FileSink {
-    dir: std::path::PathBuf,
-    metrics: BufWriter<File>,
-    episodes: BufWriter<File>,
-    eval: BufWriter<File>,
+    dir: RunDir,
+    metrics: Rows,
+    episodes: Rows,
+    eval: Rows,
     decimate: u64,
     failed: bool,
 }
 
-fn open(dir: &Path, name: &str, header: &str) -> Result<BufWriter<File>> {
-    let path = dir.join(name);
-    let fresh = !path.exists();
+/// Opens `path` for appending rows; the header goes in only when the file is new or empty.
+fn open(path: &Path) -> Result<Rows> {
+    let fresh = fs::metadata(path).map_or(true, |m| m.len() == 0);
     let file = OpenOptions::new()
         .create(true)
         .append(true)
-        .open(&path)
+        .open(path)
         .with_context(|| format!("opening {}", path.display()))?;
-    let mut w = BufWriter::new(file);
-    if fresh {
-        writeln!(w, "{header}")?;
-    }
-    Ok(w)
+    Ok(csv::WriterBuilder::new().has_headers(fresh).from_writer(file))
 }
 
 impl FileSink {
-    /// Opens (or continues) the CSV files in `dir`; update scalars are kept every `decimate`-th update.
-    pub fn new(dir: &Path, decimate: u64) -> Result<Self> {
+    /// Opens (or continues) the CSV files of `dir`; update scalars are kept every `decimate`-th update.
+    pub fn new(dir: &RunDir, decimate: u64) -> Result<Self> {
         Ok(Self {
-            dir: dir.to_owned(),
-            metrics: open(
-                dir,
-                "metrics.csv",
-                "step,update,critic_loss,actor_loss,alpha_loss,alpha,q_mean,entropy",
-            )?,
-            episodes: open(dir, "episodes.csv", "step,return,length")?,
-            eval: open(dir, "eval.csv", "step,mean,std,returns")?,
+            dir: dir.clone(),
+            metrics: open(&dir.file(RunDir::METRICS))?,
+            episodes: open(&dir.file(RunDir::EPISODES))?,
+            eval: open(&dir.file(RunDir::EVAL))?,
             decimate: decimate.max(1),
             failed: false,
         })
     }
 
-    fn write(&mut self, event: &Event) -> std::io::Result<()> {
-        let opt = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
+    fn write(&mut self, event: &Event) -> csv::Result<()> {
         match event {
             Event::Update {
                 step,
                 update,
                 metrics: m,
-            } if update % self.decimate == 0 => writeln!(
-                self.metrics,
-                "{step},{update},{},{},{},{},{},{}",
-                m.critic_loss,
-                opt(m.actor_loss),
-                opt(m.alpha_loss),
-                opt(m.alpha),
-                m.q_mean,
-                opt(m.entropy)
-            ),
-            Event::Episode { step, ret, len } => writeln!(self.episodes, "{step},{ret},{len}"),
+            } if update % self.decimate == 0 => self.metrics.serialize(MetricsRow {
+                step: *step,
+                update: *update,
+                critic_loss: m.critic_loss,
+                actor_loss: m.actor_loss,
+                alpha_loss: m.alpha_loss,
+                alpha: m.alpha,
+                q_mean: m.q_mean,
+                entropy: m.entropy,
+            }),
+            Event::Episode { step, ret, len } => self.episodes.serialize(EpisodeRow {
+                step: *step,
+                ret: *ret,
+                length: *len,
+            }),
             Event::Evaluation {
                 step,
                 mean,
                 std,
                 returns,
             } => {
-                let all: Vec<String> = returns.iter().map(f64::to_string).collect();
-                writeln!(self.eval, "{step},{mean},{std},{}", all.join(";"))?;
+                let returns: Vec<String> = returns.iter().map(f64::to_string).collect();
+                self.eval.serialize(EvalRow {
+                    step: *step,
+                    mean: *mean,
+                    std: *std,
+                    returns: returns.join(";"),
+                })?;
                 // Evaluations are rare: make everything so far durable.
-                self.flush()
+                Ok(self.flush()?)
             }
-            Event::Bias { step, report } => append_bias(&self.dir, *step, report),
+            Event::Bias { report, .. } => Ok(append_bias(self.dir.path(), report)?),
             _ => Ok(()),
         }
     }
@@ -94,16 +146,13 @@ impl FileSink {
     }
 }
 
-/// Every file the sink writes, in the order [`truncate_to_marks`] handles them.
-pub const RUN_FILES: [&str; 5] = ["metrics.csv", "episodes.csv", "eval.csv", "bias.csv", "bias-pairs.csv"];
-
 /// Cuts the run files in `dir` back to the lengths a checkpoint recorded (a file it does not
 /// name did not exist then and is removed), so that appending after a resume reproduces an
 /// uninterrupted run's files byte for byte. Refuses a file shorter than its mark: rows the
 /// checkpoint counts on are missing, and appending would leave a gap.
-pub fn truncate_to_marks(dir: &Path, marks: &bc3_agents::SinkMarks) -> Result<()> {
-    for name in RUN_FILES {
-        let path = dir.join(name);
+pub fn truncate_to_marks(dir: &RunDir, marks: &bc3_agents::SinkMarks) -> Result<()> {
+    for name in RunDir::CSV_FILES {
+        let path = dir.file(name);
         match (marks.get(name), path.exists()) {
             (Some(&len), true) => {
                 let file = OpenOptions::new()
@@ -141,7 +190,7 @@ impl EventSink for FileSink {
             self.failed = true;
             eprintln!(
                 "warning: writing the run's CSV files in {} failed ({e}); training goes on until the next checkpoint",
-                self.dir.display()
+                self.dir.path().display()
             );
         }
     }
@@ -149,19 +198,19 @@ impl EventSink for FileSink {
     fn sync(&mut self) -> std::result::Result<bc3_agents::SinkMarks, String> {
         let mut marks = bc3_agents::SinkMarks::new();
         for (name, w) in [
-            ("metrics.csv", &mut self.metrics),
-            ("episodes.csv", &mut self.episodes),
-            ("eval.csv", &mut self.eval),
+            (RunDir::METRICS, &mut self.metrics),
+            (RunDir::EPISODES, &mut self.episodes),
+            (RunDir::EVAL, &mut self.eval),
         ] {
-            let path = self.dir.join(name);
+            let path = self.dir.file(name);
             let fail = |e: std::io::Error| format!("writing {} failed: {e}", path.display());
             w.flush().map_err(fail)?;
             w.get_ref().sync_data().map_err(fail)?;
             marks.insert(name.to_owned(), w.get_ref().metadata().map_err(fail)?.len());
         }
         // The bias files are written (and synced) whole at each measurement.
-        for name in ["bias.csv", "bias-pairs.csv"] {
-            if let Ok(meta) = fs::metadata(self.dir.join(name)) {
+        for name in [RunDir::BIAS, RunDir::BIAS_PAIRS] {
+            if let Ok(meta) = fs::metadata(self.dir.file(name)) {
                 marks.insert(name.to_owned(), meta.len());
             }
         }
@@ -169,108 +218,9 @@ impl EventSink for FileSink {
     }
 }
 
-/// One row of `bias.csv`: one measurement (see [`BiasReport`] for each field's meaning). The
-/// header is these field names, in this order; [`crate::results`] reads the file back by them.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct BiasRecord {
-    /// Env step of the measurement.
-    pub step: u64,
-    /// M.
-    pub pairs: usize,
-    /// R.
-    pub rollouts: usize,
-    /// Temperature of the soft return (0: deterministic family).
-    pub alpha: f64,
-    /// Mean critic estimate.
-    pub estimate: f64,
-    /// Mean plain discounted return.
-    pub true_value: f64,
-    /// `estimate - true_value`.
-    pub bias: f64,
-    /// Mean entropy-augmented return.
-    pub soft_true_value: f64,
-    /// `estimate - soft_true_value`.
-    pub soft_bias: f64,
-    /// REDQ's normalised bias (against the soft return), mean over pairs.
-    pub normalized_bias_mean: f64,
-    /// Its std over pairs.
-    pub normalized_bias_std: f64,
-    /// Normalised against the plain return, mean over pairs.
-    pub plain_normalized_bias_mean: f64,
-    /// Its std over pairs.
-    pub plain_normalized_bias_std: f64,
-    /// Standard error of `true_value`.
-    pub true_value_sem: f64,
-    /// Standard error of `soft_true_value`.
-    pub soft_true_value_sem: f64,
-    /// Env steps simulated.
-    pub env_steps: u64,
-    /// Wall-clock seconds.
-    pub seconds: f64,
-}
-
-impl BiasRecord {
-    /// The row of measurement `r` at env step `step`.
-    pub fn new(step: u64, r: &BiasReport) -> Self {
-        Self {
-            step,
-            pairs: r.pairs,
-            rollouts: r.rollouts,
-            alpha: r.alpha,
-            estimate: r.estimate,
-            true_value: r.true_value,
-            bias: r.bias,
-            soft_true_value: r.soft_true_value,
-            soft_bias: r.soft_bias,
-            normalized_bias_mean: r.normalized_bias_mean,
-            normalized_bias_std: r.normalized_bias_std,
-            plain_normalized_bias_mean: r.plain_normalized_bias_mean,
-            plain_normalized_bias_std: r.plain_normalized_bias_std,
-            true_value_sem: r.true_value_sem,
-            soft_true_value_sem: r.soft_true_value_sem,
-            env_steps: r.env_steps,
-            seconds: r.seconds,
-        }
-    }
-}
-
-/// One row of `bias-pairs.csv`: one pair of one measurement (fields as [`PairValue`]'s).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct BiasPairRecord {
-    /// Env step of the measurement.
-    pub step: u64,
-    /// Replay index of the pair.
-    pub index: usize,
-    /// Critic estimate.
-    pub estimate: f64,
-    /// Mean plain return over R rollouts.
-    pub true_mean: f64,
-    /// Its std.
-    pub true_std: f64,
-    /// Mean soft return over R rollouts.
-    pub soft_mean: f64,
-    /// Its std.
-    pub soft_std: f64,
-}
-
-impl BiasPairRecord {
-    /// The row of pair `p` measured at env step `step`.
-    pub fn new(step: u64, p: &PairValue) -> Self {
-        Self {
-            step,
-            index: p.index,
-            estimate: p.estimate,
-            true_mean: p.true_mean,
-            true_std: p.true_std,
-            soft_mean: p.soft_mean,
-            soft_std: p.soft_std,
-        }
-    }
-}
-
 /// Appends serde `rows` to the CSV file `dir/name` (header only when the file is new) and
 /// flushes them to disk.
-fn append_rows<T: serde::Serialize>(dir: &Path, name: &str, rows: impl IntoIterator<Item = T>) -> std::io::Result<()> {
+fn append_rows<T: Serialize>(dir: &Path, name: &str, rows: impl IntoIterator<Item = T>) -> std::io::Result<()> {
     let path = dir.join(name);
     let fresh = !path.exists() || fs::metadata(&path)?.len() == 0;
     let file = OpenOptions::new().create(true).append(true).open(&path)?;
@@ -283,11 +233,7 @@ fn append_rows<T: serde::Serialize>(dir: &Path, name: &str, rows: impl IntoItera
 }
 
 /// Appends one measurement to `dir/bias.csv` and its pairs to `dir/bias-pairs.csv`, durably.
-pub fn append_bias(dir: &Path, step: u64, r: &BiasReport) -> std::io::Result<()> {
-    append_rows(dir, "bias.csv", [BiasRecord::new(step, r)])?;
-    append_rows(
-        dir,
-        "bias-pairs.csv",
-        r.per_pair.iter().map(|p| BiasPairRecord::new(step, p)),
-    )
+pub fn append_bias(dir: &Path, r: &BiasReport) -> std::io::Result<()> {
+    append_rows(dir, RunDir::BIAS, [r])?;
+    append_rows(dir, RunDir::BIAS_PAIRS, &r.per_pair)
 }

@@ -9,6 +9,7 @@ pub mod humanoid;
 pub mod humanoid_standup;
 pub mod inverted_double_pendulum;
 pub mod inverted_pendulum;
+pub mod planar;
 pub mod sim;
 pub mod walker2d;
 
@@ -20,5 +21,6 @@ pub use humanoid::Humanoid;
 pub use humanoid_standup::HumanoidStandup;
 pub use inverted_double_pendulum::InvertedDoublePendulum;
 pub use inverted_pendulum::InvertedPendulum;
+pub use planar::PlanarWeights;
 pub use sim::{MujocoSim, Noise};
 pub use walker2d::Walker2d;

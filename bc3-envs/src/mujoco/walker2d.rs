@@ -2,31 +2,15 @@
 
 use bc3_core::{Action, EnvError};
 
-use super::env::{Outcome, Task, control_cost, extend_clipped};
-use super::sim::{MujocoSim, Noise};
+use super::env::{Outcome, Task};
+use super::planar::PlanarWeights;
+use super::sim::MujocoSim;
 
 /// Planar biped: obs `qpos[1:] ++ clip(qvel, -10, 10)` (17), reward forward + healthy - ctrl.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Walker2d {
-    /// Weight of `dx/dt` (1.0).
-    pub forward_reward_weight: f64,
-    /// Weight of `sum(a^2)` (1e-3).
-    pub ctrl_cost_weight: f64,
-    /// Reward per step while healthy (1.0).
-    pub healthy_reward: f64,
-    /// Reset noise half-width (0.005).
-    pub reset_noise_scale: f64,
-}
-
-impl Default for Walker2d {
-    fn default() -> Self {
-        Self {
-            forward_reward_weight: 1.0,
-            ctrl_cost_weight: 1e-3,
-            healthy_reward: 1.0,
-            reset_noise_scale: 5e-3,
-        }
-    }
+    /// Reward weights and reset noise.
+    pub weights: PlanarWeights,
 }
 
 impl Walker2d {
@@ -43,34 +27,16 @@ impl Task for Walker2d {
         "Walker2d-v5"
     }
     fn obs_dim(&self, sim: &MujocoSim) -> usize {
-        sim.init_qpos().len() - 1 + sim.init_qvel().len()
+        PlanarWeights::obs_dim(sim)
     }
     fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
-        let s = self.reset_noise_scale;
-        sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
+        self.weights.reset_model(sim)
     }
     fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
-        out.extend_from_slice(&sim.data().qpos()[1..]);
-        extend_clipped(out, sim.data().qvel().iter().copied(), -10.0, 10.0);
+        PlanarWeights::observe(sim, out);
     }
     fn outcome(&self, sim: &MujocoSim, action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
-        let x_velocity = (after[0] - before[0]) / sim.dt();
-        let healthy = Self::is_healthy(sim);
-        let forward = self.forward_reward_weight * x_velocity;
-        let survive = if healthy { self.healthy_reward } else { 0.0 };
-        let ctrl = control_cost(self.ctrl_cost_weight, action);
-        let q = sim.data().qpos();
-        Outcome {
-            reward: forward + survive - ctrl,
-            terminated: !healthy,
-            info: vec![
-                ("reward_forward", forward),
-                ("reward_ctrl", -ctrl),
-                ("reward_survive", survive),
-                ("x_position", q[0]),
-                ("z_distance_from_origin", q[1] - sim.init_qpos()[1]),
-                ("x_velocity", x_velocity),
-            ],
-        }
+        self.weights
+            .outcome(sim, action, (before, after), Self::is_healthy(sim))
     }
 }

@@ -2,8 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::AgentConfig;
-use crate::trainer::TrainerConfig;
+use super::{AgentConfig, TrainerConfig};
 
 /// Everything that defines a run; unknown keys are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

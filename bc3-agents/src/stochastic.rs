@@ -14,12 +14,11 @@ use burn::module::{Module, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::agent::{Agent, UpdateMetrics, obs_row, rows, to_f64};
-use crate::bias::BatchPolicy;
+use crate::agent::BatchPolicy;
+use crate::agent::{Agent, Alpha, PendingMetrics, obs_row, rows, to_f64};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{AgentConfig, Temperature};
-use crate::critic::scalar;
-use crate::critics::{Critics, adam};
+use crate::critics::{Critics, adam, scalar};
 use crate::noise::normal;
 
 /// `log alpha` as a one-parameter module, so that Adam can step it.
@@ -30,7 +29,7 @@ pub struct LogAlpha {
 }
 
 /// SAC / BC3: squashed-Gaussian actor, K-member critic ensemble, entropy temperature.
-pub struct SoftActorCritic {
+pub struct StochasticActorCritic {
     config: AgentConfig,
     device: Device,
     obs_dim: usize,
@@ -46,7 +45,7 @@ pub struct SoftActorCritic {
     updates: u64,
 }
 
-impl SoftActorCritic {
+impl StochasticActorCritic {
     /// Builds the networks on `device` (seeded by `seed`) for `obs_dim` observations and actions
     /// in `action_space`, with the given aggregation rules.
     pub fn new(
@@ -106,9 +105,20 @@ impl SoftActorCritic {
         }
         scalar(self.log_alpha.value.val().without_autodiff()).exp()
     }
+
+    /// This update's temperature: read on the host where that is free, left on the device on
+    /// a GPU (reading it would make every update wait for the previous one).
+    fn update_alpha(&self) -> Alpha {
+        let fixed = matches!(self.config.temperature, Temperature::Fixed { .. });
+        if fixed || bc3_core::device::is_cpu(&self.device) {
+            Alpha::Host(self.alpha())
+        } else {
+            Alpha::Device(Box::new(self.log_alpha.value.val().without_autodiff().detach()))
+        }
+    }
 }
 
-impl Agent for SoftActorCritic {
+impl Agent for StochasticActorCritic {
     fn name(&self) -> &str {
         &self.config.name
     }
@@ -125,10 +135,10 @@ impl Agent for SoftActorCritic {
         action.into_data().iter::<f32>().collect()
     }
 
-    fn update(&mut self, buffer: &ReplayBuffer) -> UpdateMetrics {
+    fn update(&mut self, buffer: &ReplayBuffer) -> PendingMetrics {
         let c = &self.config;
         let (k, n, gamma) = (c.members, c.batch_size, c.gamma);
-        let alpha = self.alpha();
+        let alpha = self.update_alpha();
         let inner = self.device.clone().inner();
 
         // 1. Critics: bagged mini-batches, target without autodiff.
@@ -138,9 +148,9 @@ impl Agent for SoftActorCritic {
         let y = timed(Phase::TargetValues, || {
             let rows = batch.obs.dims()[0];
             let eps = normal(&mut self.critics.noise_rng, rows, self.act_dim, 1.0, &inner);
-            self.critics.soft_target(&self.actor_eval, &batch, eps, alpha, gamma)
+            self.critics.soft_target(&self.actor_eval, &batch, eps, &alpha, gamma)
         });
-        let (critic_loss, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
+        let (critic_loss_sum, q_mean) = self.critics.regress(&batch, y, c.critic_lr);
 
         // 2. Actor on the critic batch's rows or a fresh one (`actor_batch`); the critics are
         //    frozen (no weight gradients).
@@ -150,8 +160,8 @@ impl Agent for SoftActorCritic {
             let pi = self.actor.sample(obs.clone(), eps);
             let v = self.critics.actor_value(obs, pi.action);
             let log_prob = pi.log_prob;
-            let actor_loss = (log_prob.clone() * alpha - v).mean();
-            let actor_loss_value = scalar(actor_loss.clone().without_autodiff());
+            let actor_loss = (alpha.scale(log_prob.clone()) - v).mean();
+            let actor_loss_value = actor_loss.clone().without_autodiff();
             let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
             (log_prob, actor_loss_value, grads)
         });
@@ -165,11 +175,11 @@ impl Agent for SoftActorCritic {
 
         // 3. Temperature.
         let (mean_log_prob, alpha_grads) = timed(Phase::Temperature, || {
-            let mean_log_prob = scalar(log_prob.clone().without_autodiff().mean());
+            let mean_log_prob = log_prob.clone().without_autodiff().mean();
             let grads = self.alpha_opt.is_some().then(|| {
                 let target = log_prob.without_autodiff().detach() + self.target_entropy;
                 let loss = (self.log_alpha.value.val() * target.autodiff()).mean().neg();
-                let value = scalar(loss.clone().without_autodiff());
+                let value = loss.clone().without_autodiff();
                 (value, GradientsParams::from_grads(loss.backward(), &self.log_alpha))
             });
             (mean_log_prob, grads)
@@ -187,13 +197,14 @@ impl Agent for SoftActorCritic {
         self.critics.update_target(c.tau);
         self.updates += 1;
 
-        UpdateMetrics {
-            critic_loss,
+        PendingMetrics {
+            critic_loss_sum,
+            members: k,
+            q_mean,
             actor_loss: Some(actor_loss_value),
             alpha_loss,
             alpha: Some(alpha),
-            q_mean,
-            entropy: Some(-mean_log_prob),
+            mean_log_prob: Some(mean_log_prob),
         }
     }
 

@@ -1,0 +1,78 @@
+//! What Hopper-v5 and Walker2d-v5 share: Gymnasium's `hopper_v5.py` and `walker2d_v5.py` are
+//! the same file but for the body and the health test, so their weights, reset, observation
+//! and reward live here once.
+
+use bc3_core::{Action, EnvError};
+
+use super::env::{Outcome, control_cost, extend_clipped};
+use super::sim::{MujocoSim, Noise};
+
+/// Reward weights and reset noise of a planar walker (Gymnasium's defaults).
+#[derive(Debug, Clone)]
+pub struct PlanarWeights {
+    /// Weight of `dx/dt` (1.0).
+    pub forward_reward_weight: f64,
+    /// Weight of `sum(a^2)` (1e-3).
+    pub ctrl_cost_weight: f64,
+    /// Reward per step while healthy (1.0).
+    pub healthy_reward: f64,
+    /// Reset noise half-width (0.005).
+    pub reset_noise_scale: f64,
+}
+
+impl Default for PlanarWeights {
+    fn default() -> Self {
+        Self {
+            forward_reward_weight: 1.0,
+            ctrl_cost_weight: 1e-3,
+            healthy_reward: 1.0,
+            reset_noise_scale: 5e-3,
+        }
+    }
+}
+
+impl PlanarWeights {
+    /// `len(qpos) - 1 + len(qvel)`: the x position is left out.
+    pub(super) fn obs_dim(sim: &MujocoSim) -> usize {
+        sim.init_qpos().len() - 1 + sim.init_qvel().len()
+    }
+
+    /// Initial state plus uniform noise of half-width `reset_noise_scale` on qpos and qvel.
+    pub(super) fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
+        let s = self.reset_noise_scale;
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
+    }
+
+    /// `qpos[1:] ++ clip(qvel, -10, 10)`.
+    pub(super) fn observe(sim: &MujocoSim, out: &mut Vec<f64>) {
+        out.extend_from_slice(&sim.data().qpos()[1..]);
+        extend_clipped(out, sim.data().qvel().iter().copied(), -10.0, 10.0);
+    }
+
+    /// Reward `forward + healthy - ctrl`, terminated when not `healthy`, Gymnasium's info keys.
+    pub(super) fn outcome(
+        &self,
+        sim: &MujocoSim,
+        action: Action<'_>,
+        (before, after): ([f64; 2], [f64; 2]),
+        healthy: bool,
+    ) -> Outcome {
+        let x_velocity = (after[0] - before[0]) / sim.dt();
+        let forward = self.forward_reward_weight * x_velocity;
+        let survive = if healthy { self.healthy_reward } else { 0.0 };
+        let ctrl = control_cost(self.ctrl_cost_weight, action);
+        let q = sim.data().qpos();
+        Outcome {
+            reward: forward + survive - ctrl,
+            terminated: !healthy,
+            info: vec![
+                ("reward_forward", forward),
+                ("reward_ctrl", -ctrl),
+                ("reward_survive", survive),
+                ("x_position", q[0]),
+                ("z_distance_from_origin", q[1] - sim.init_qpos()[1]),
+                ("x_velocity", x_velocity),
+            ],
+        }
+    }
+}
