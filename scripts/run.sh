@@ -7,8 +7,11 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
-if [ "$#" -gt 0 ]; then exec cargo run --release --quiet -p bc3-bench -- "$@"; fi
-cargo build --release --quiet -p bc3-bench
+# The test suite's build (no -p, the same features: burn compiles once for both commands). The
+# wgpu backend in it costs nothing at run time unless `--device wgpu` asks for it.
+build=(--release --quiet --features bc3-core/wgpu --bin bc3-bench)
+if [ "$#" -gt 0 ]; then exec cargo run "${build[@]}" -- "$@"; fi
+cargo build "${build[@]}"
 bin="${CARGO_TARGET_DIR:-$root/target}/release/bc3-bench"
 run_dir=runs/readme/bc3-Hopper-v5-s0
 steps="${BC3_README_STEPS:-15000}"
