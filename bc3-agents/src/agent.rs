@@ -2,11 +2,13 @@
 
 use bc3_core::ReplayBuffer;
 use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{AgentState, CheckpointError};
 
-/// Scalars one gradient update reports (SB3's logger names, without the `train/` prefix).
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Scalars one gradient update reports (SB3's logger names, without the `train/` prefix); the
+/// columns of `metrics.csv` after the step and update.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateMetrics {
     /// Mean over members of the critics' 0.5 * MSE to the Bellman target.
     pub critic_loss: f64,

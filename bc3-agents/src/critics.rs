@@ -5,7 +5,7 @@ use bc3_core::phase::{Phase, time, timed};
 use bc3_core::seeding::{self, Stream};
 use bc3_core::{
     Aggregate, AggregateCtx, BaggingMode, Batch, CriticEnsemble, CriticEnsembleConfig, ReplayBuffer,
-    SquashedGaussianActor, soft_update,
+    SquashedGaussianActor, TakeWeights, soft_update,
 };
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};

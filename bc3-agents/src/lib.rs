@@ -5,13 +5,15 @@
 //! - [`config`]: every configuration ([`AgentConfig`] presets, [`TrainerConfig`], [`BiasConfig`], [`RunConfig`]);
 //! - [`checkpoint`]: the typed state of a run on disk;
 //! - [`agent`]: the [`Agent`] interface the trainer drives, and [`BatchPolicy`];
-//! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]); [`stochastic`]: SAC and BC3
+//! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]);
+//!   [`actor_critic`]: the one [`Agent`] impl, [`ActorCritic`], over a [`Family`]; [`stochastic`]: SAC and BC3
 //!   ([`StochasticActorCritic`]); [`deterministic`]: TD3 and DDPG ([`DeterministicActorCritic`]);
 //!   [`builder`]: [`AgentBuilder`] (custom aggregation rules plug in here);
 //! - [`bias`]: the estimation-bias experiment; [`events`]: typed events and [`EventSink`];
 //!   [`rollout`]: evaluation episodes and recorded rollouts;
 //! - [`trainer`]: the ONE off-policy loop ([`train`]).
 
+pub mod actor_critic;
 pub mod agent;
 pub mod bias;
 pub mod builder;
@@ -25,6 +27,7 @@ pub mod rollout;
 pub mod stochastic;
 pub mod trainer;
 
+pub use actor_critic::{ActorCritic, Family, Shared, TrainedActor};
 pub use agent::{Agent, Alpha, BatchPolicy, PendingMetrics, UpdateMetrics};
 pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
@@ -32,10 +35,10 @@ pub use checkpoint::SinkMarks;
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
 pub use config::{ActorBatch, ActorKind, AgentConfig, BiasConfig, RunConfig, Temperature, TrainerConfig};
 pub use critics::{critic_loss, soft_target, target_values};
-pub use deterministic::DeterministicActorCritic;
+pub use deterministic::{Deterministic, DeterministicActorCritic};
 pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};
 pub use rollout::{evaluate, record_rollout};
-pub use stochastic::StochasticActorCritic;
+pub use stochastic::{Stochastic, StochasticActorCritic};
 pub use trainer::{TrainError, TrainSummary, Trainer, train};
 
 /// The README's Rust snippets, compiled (and run, unless marked `no_run`) as doc-tests.

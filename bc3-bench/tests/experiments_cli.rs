@@ -4,39 +4,10 @@
 //! the same version verifies and whose scalars read back equal to the CSV files.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn bc3_bench() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_bc3-bench"));
-    c.env("RUST_BACKTRACE", "0");
-    c
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bc3-exp-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn ok(out: &Output) -> String {
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "failed: {text}");
-    text
-}
-
-fn failed(out: &Output) -> String {
-    assert!(!out.status.success(), "should have failed");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod common;
+use common::{bc3_bench, failed, ok, root, scratch};
 
 /// A two-config, two-seed sweep of the quick presets, cut to a few hundred updates.
 fn tiny_sweep(dir: &Path) -> PathBuf {
@@ -250,20 +221,9 @@ fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
     assert!(err.contains("no run directories"), "{err}");
 }
 
-fn rerun_venv() -> Option<PathBuf> {
-    let venv = root().join(".deps/rerun-venv/bin");
-    venv.join("rerun").is_file().then_some(venv)
-}
-
 #[test]
 fn the_rrd_verifies_and_reads_back_equal_to_the_csv_files() {
-    let Some(venv) = rerun_venv() else {
-        // scripts/test.sh always bootstraps it; a bare `cargo test` may not have.
-        assert!(
-            std::env::var_os("BC3_REQUIRE_RERUN").is_none(),
-            ".deps/rerun-venv missing: run scripts/bootstrap.sh --rerun"
-        );
-        eprintln!("skipping: .deps/rerun-venv missing (scripts/bootstrap.sh --rerun)");
+    let Some(venv) = common::bootstrap_venv("rerun") else {
         return;
     };
     let dir = scratch("rrd");

@@ -2,33 +2,15 @@
 //! (`scripts/exported_policy.py`) runs to bc3's own deterministic actions within 1e-5, for both
 //! actor families; a run without a checkpoint is refused with the fix.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use bc3_agents::{AgentBuilder, Checkpoint, RunConfig};
 use bc3_envs::{EnvOptions, make};
 use rand::{Rng, SeedableRng};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn bc3_bench() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_bc3-bench"));
-    c.env("RUST_BACKTRACE", "0");
-    c
-}
-
-/// The bootstrap venv's python (numpy and safetensors), if present.
-fn python() -> Option<PathBuf> {
-    let py = root().join(".deps/rerun-venv/bin/python");
-    let ok = py.is_file()
-        && Command::new(&py)
-            .args(["-c", "import numpy, safetensors"])
-            .status()
-            .is_ok_and(|s| s.success());
-    ok.then_some(py)
-}
+mod common;
+use common::{bc3_bench, root};
 
 /// bc3's deterministic actions of the run's checkpoint for `n` random observations.
 fn reference(run_dir: &Path, n: usize) -> serde_json::Value {
@@ -53,14 +35,10 @@ fn reference(run_dir: &Path, n: usize) -> serde_json::Value {
 
 #[test]
 fn exported_policies_run_in_numpy_to_bc3s_actions() {
-    let Some(python) = python() else {
-        assert!(
-            std::env::var_os("BC3_REQUIRE_RERUN").is_none(),
-            ".deps/rerun-venv (numpy, safetensors) missing: run scripts/bootstrap.sh --rerun"
-        );
-        eprintln!("skipping: .deps/rerun-venv missing (scripts/bootstrap.sh --rerun)");
+    let Some(venv) = common::bootstrap_venv("numpy, safetensors") else {
         return;
     };
+    let python = venv.join("python");
     let dir = std::env::temp_dir().join(format!("bc3-export-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     for algo in ["sac", "td3"] {

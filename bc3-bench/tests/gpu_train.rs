@@ -7,12 +7,10 @@
 //! software Vulkan driver. Skips when the build has no GPU backend, or with `BC3_NO_VULKAN=1`;
 //! `BC3_REQUIRE_WGPU=1` makes a skip fail.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::root;
 
 fn wgpu_available() -> bool {
     let built = bc3_core::device::DEVICE_NAMES.contains(&"wgpu");

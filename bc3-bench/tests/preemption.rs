@@ -5,23 +5,15 @@
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 
+mod common;
+use common::{bc3_bench, scratch};
+
 const STEPS: &str = "2400";
-
-fn bc3_bench() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_bc3-bench"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bc3-preempt-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// A small SAC-Pendulum run that checkpoints often and measures bias twice: every phase of
 /// the loop (warm-up, updates, evaluation, bias rollouts, checkpoint writes) happens within a

@@ -1,20 +1,10 @@
 //! `bc3-bench replay` end to end: files in the documented formats in, Gymnasium's recorded
 //! trajectory out; bad input is refused with a message naming the problem.
 
-use std::path::PathBuf;
-use std::process::Command;
-
 use bc3_tests::{close, load_fixture};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bc3-replay-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn bc3_bench() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_bc3-bench"))
-}
+mod common;
+use common::{bc3_bench, scratch};
 
 #[test]
 fn replay_reproduces_gymnasium_and_stops_at_termination() {

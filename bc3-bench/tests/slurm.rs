@@ -7,9 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn bc3_bench() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_bc3-bench"))
-}
+mod common;
+use common::{bc3_bench, scratch};
 
 /// Whether a SLURM controller answers; panics instead of skipping when BC3_REQUIRE_SLURM=1.
 fn slurm_available() -> bool {
@@ -27,13 +26,6 @@ fn slurm_available() -> bool {
         eprintln!("skipping: no SLURM (run `eval \"$(scripts/slurm_local.sh start)\"` to test against a local one)");
     }
     ok
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bc3-slurm-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn sweep_file(dir: &Path, seeds: &str, steps: u64) -> PathBuf {

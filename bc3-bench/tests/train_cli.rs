@@ -2,14 +2,11 @@
 //! errors naming the key and the file, and a killed run resumed from its last checkpoint.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-fn bc3_bench() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_bc3-bench"));
-    c.env("RUST_BACKTRACE", "0");
-    c
-}
+mod common;
+use common::{bc3_bench, scratch};
 
 /// `bc3-bench train CONFIG EXTRA... --out OUT`, run to completion.
 fn train(cfg: &Path, extra: &[&str], out: &Path) -> std::process::Output {
@@ -21,13 +18,6 @@ fn train(cfg: &Path, extra: &[&str], out: &Path) -> std::process::Output {
         .arg(out)
         .output()
         .unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bc3-train-{name}-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// The quick SAC preset with a short schedule: `steps` total, evaluations and checkpoints every `every`.

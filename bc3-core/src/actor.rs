@@ -8,6 +8,7 @@ use rand::Rng;
 
 use crate::activation::Activation;
 use crate::mlp::Mlp;
+use crate::take_weights::TakeWeights;
 
 /// log-std is clamped to this range (SAC's authors' and SB3's values).
 pub const LOG_STD_MIN: f64 = -20.0;
@@ -41,6 +42,37 @@ impl ActionScaling {
     }
 }
 
+/// What a policy network is built from: widths, action bounds and nonlinearity.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyShape<'a> {
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Hidden widths (paper: `[256, 256]`).
+    pub hidden: &'a [usize],
+    /// Lower action bounds, `[act_dim]`.
+    pub low: &'a [f64],
+    /// Upper action bounds, `[act_dim]`, each above its lower bound.
+    pub high: &'a [f64],
+    /// Nonlinearity between layers.
+    pub activation: Activation,
+}
+
+impl PolicyShape<'_> {
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.low.len()
+    }
+
+    /// An MLP `obs_dim -> hidden -> out_dim` (weights from `rng`) and the bound scaling.
+    fn build<R: Rng>(&self, out_dim: usize, rng: &mut R, device: &Device) -> (Mlp, ActionScaling) {
+        let mut dims = vec![self.obs_dim];
+        dims.extend(self.hidden);
+        dims.push(out_dim);
+        let net = Mlp::new(&dims, self.activation, rng, device);
+        (net, ActionScaling::new(self.low, self.high, device))
+    }
+}
+
 /// A reparameterised sample of the squashed Gaussian.
 #[derive(Debug, Clone)]
 pub struct PolicySample {
@@ -60,34 +92,20 @@ pub struct SquashedGaussianActor {
     pub scaling: ActionScaling,
 }
 
-impl SquashedGaussianActor {
-    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
-    /// step given the only handle to each buffer updates it in place instead of copying it.
-    pub fn take(&mut self) -> Self {
+impl TakeWeights for SquashedGaussianActor {
+    fn take(&mut self) -> Self {
         Self {
             net: self.net.take(),
             scaling: self.scaling.clone(),
         }
     }
+}
 
-    /// Hidden widths `hidden` (paper: `[256, 256]`), bounds `low`/`high`.
-    pub fn new<R: Rng>(
-        obs_dim: usize,
-        hidden: &[usize],
-        low: &[f64],
-        high: &[f64],
-        activation: Activation,
-        rng: &mut R,
-        device: &Device,
-    ) -> Self {
-        let act_dim = low.len();
-        let mut dims = vec![obs_dim];
-        dims.extend(hidden);
-        dims.push(2 * act_dim);
-        Self {
-            net: Mlp::new(&dims, activation, rng, device),
-            scaling: ActionScaling::new(low, high, device),
-        }
+impl SquashedGaussianActor {
+    /// The network of `shape`, its last layer `2 * act_dim` wide (mean, log-std).
+    pub fn new<R: Rng>(shape: PolicyShape, rng: &mut R, device: &Device) -> Self {
+        let (net, scaling) = shape.build(2 * shape.act_dim(), rng, device);
+        Self { net, scaling }
     }
 
     /// Action width.
@@ -135,33 +153,20 @@ pub struct DeterministicActor {
     pub scaling: ActionScaling,
 }
 
-impl DeterministicActor {
-    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
-    /// step given the only handle to each buffer updates it in place instead of copying it.
-    pub fn take(&mut self) -> Self {
+impl TakeWeights for DeterministicActor {
+    fn take(&mut self) -> Self {
         Self {
             net: self.net.take(),
             scaling: self.scaling.clone(),
         }
     }
+}
 
-    /// Hidden widths `hidden`, bounds `low`/`high`.
-    pub fn new<R: Rng>(
-        obs_dim: usize,
-        hidden: &[usize],
-        low: &[f64],
-        high: &[f64],
-        activation: Activation,
-        rng: &mut R,
-        device: &Device,
-    ) -> Self {
-        let mut dims = vec![obs_dim];
-        dims.extend(hidden);
-        dims.push(low.len());
-        Self {
-            net: Mlp::new(&dims, activation, rng, device),
-            scaling: ActionScaling::new(low, high, device),
-        }
+impl DeterministicActor {
+    /// The network of `shape`, its last layer `act_dim` wide.
+    pub fn new<R: Rng>(shape: PolicyShape, rng: &mut R, device: &Device) -> Self {
+        let (net, scaling) = shape.build(shape.act_dim(), rng, device);
+        Self { net, scaling }
     }
 
     /// `[N, obs_dim] -> [N, act_dim]` within the bounds.

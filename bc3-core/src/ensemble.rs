@@ -7,6 +7,7 @@ use rand::Rng;
 
 use crate::activation::Activation;
 use crate::ensemble_op::ensemble_affine;
+use crate::take_weights::TakeWeights;
 
 /// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.
 #[derive(Module, Debug)]
@@ -182,16 +183,16 @@ pub struct CriticEnsemble {
     pub activation: Activation,
 }
 
-impl CriticEnsemble {
-    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
-    /// step given the only handle to each buffer updates it in place instead of copying it.
-    pub fn take(&mut self) -> Self {
+impl TakeWeights for CriticEnsemble {
+    fn take(&mut self) -> Self {
         Self {
             layers: std::mem::take(&mut self.layers),
             activation: self.activation,
         }
     }
+}
 
+impl CriticEnsemble {
     /// Number of members K.
     pub fn members(&self) -> usize {
         self.layers[0].members()

@@ -285,51 +285,6 @@ pub trait Env: Send {
     }
 }
 
-impl<E: Env + ?Sized> Env for Box<E> {
-    fn id(&self) -> &str {
-        (**self).id()
-    }
-    fn observation_space(&self) -> &BoxSpace {
-        (**self).observation_space()
-    }
-    fn action_space(&self) -> &BoxSpace {
-        (**self).action_space()
-    }
-    fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        (**self).reset(seed)
-    }
-    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        (**self).step(action)
-    }
-    fn step_f64(&mut self, action: &[f64]) -> Result<Step, EnvError> {
-        (**self).step_f64(action)
-    }
-    fn dt(&self) -> f64 {
-        (**self).dt()
-    }
-    fn snapshot(&self) -> SimState {
-        (**self).snapshot()
-    }
-    fn restore(&mut self, state: &SimState) -> Result<(), EnvError> {
-        (**self).restore(state)
-    }
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
-        (**self).set_qpos_qvel(qpos, qvel)
-    }
-    fn max_episode_steps(&self) -> Option<u32> {
-        (**self).max_episode_steps()
-    }
-    fn body_poses(&self) -> Vec<BodyPose> {
-        (**self).body_poses()
-    }
-    fn body_names(&self) -> Vec<String> {
-        (**self).body_names()
-    }
-    fn geoms(&self) -> Vec<GeomShape> {
-        (**self).geoms()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,6 +1,7 @@
 //! bc3-core: the data and tensor parts every bc3 crate shares. No I/O, no simulator.
 //!
-//! - [`env`]: the [`Env`] trait every environment implements, [`BoxSpace`], [`Step`], [`SimState`].
+//! - [`env`]: the [`Env`] trait every environment implements, [`BoxSpace`], [`Step`], [`SimState`];
+//!   [`wrapper`]: [`Wrapper`], an env around another that overrides a few methods.
 //! - [`ensemble`]: the vmapped critic ensemble ([`CriticEnsemble`], stacked `[K, in, out]`).
 //! - [`actor`]: [`SquashedGaussianActor`] (SAC/BC3) and [`DeterministicActor`] (TD3/DDPG).
 //! - [`aggregate`]: the [`Aggregate`] trait and the built-in rules ([`AggregateRule`]).
@@ -11,6 +12,7 @@
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report.
+//! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 //! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
@@ -36,9 +38,11 @@ pub mod polyak;
 pub mod replay;
 pub mod seeding;
 pub mod stats;
+pub mod take_weights;
+pub mod wrapper;
 
 pub use activation::Activation;
-pub use actor::{DeterministicActor, PolicySample, SquashedGaussianActor};
+pub use actor::{DeterministicActor, PolicySample, PolicyShape, SquashedGaussianActor};
 pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
 pub use atomic_write::{WriteError, write_atomic, write_atomic_with};
 pub use device::{cpu_devices, device_by_name};
@@ -48,3 +52,5 @@ pub use fused_adam::FusedAdam;
 pub use named_tensors::{NamedTensor, named_tensors};
 pub use polyak::soft_update;
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};
+pub use take_weights::TakeWeights;
+pub use wrapper::Wrapper;

@@ -8,6 +8,7 @@ use rand::Rng;
 use crate::activation::Activation;
 use crate::ensemble::uniform_init;
 use crate::ensemble_op::{ensemble_affine, has_fused_affine};
+use crate::take_weights::TakeWeights;
 
 /// `Linear -> act -> ... -> Linear`, torch-`nn.Linear`-like init (U(+-1/sqrt(in))).
 #[derive(Module, Debug)]
@@ -19,16 +20,16 @@ pub struct Mlp {
     pub activation: Activation,
 }
 
-impl Mlp {
-    /// Moves the weights out, leaving `self` empty until it is assigned again: an optimiser
-    /// step given the only handle to each buffer updates it in place instead of copying it.
-    pub fn take(&mut self) -> Self {
+impl TakeWeights for Mlp {
+    fn take(&mut self) -> Self {
         Self {
             layers: std::mem::take(&mut self.layers),
             activation: self.activation,
         }
     }
+}
 
+impl Mlp {
     /// Layer widths `dims = [in, h1, ..., out]`, weights drawn from `rng`.
     pub fn new<R: Rng>(dims: &[usize], activation: Activation, rng: &mut R, device: &Device) -> Self {
         assert!(dims.len() >= 2, "an MLP needs input and output widths");

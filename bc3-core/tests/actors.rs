@@ -3,7 +3,7 @@
 //! actor inside its bounds.
 
 use bc3_core::burn::tensor::{Device, Distribution, Tensor, TensorData};
-use bc3_core::{Activation, DeterministicActor, SquashedGaussianActor, cpu_devices};
+use bc3_core::{Activation, DeterministicActor, PolicyShape, SquashedGaussianActor, cpu_devices};
 
 /// A seeded generator for network initialisation.
 fn rng() -> rand_chacha::ChaCha8Rng {
@@ -11,6 +11,17 @@ fn rng() -> rand_chacha::ChaCha8Rng {
 }
 
 const N: usize = 64;
+
+/// A ReLU policy of the given widths and bounds.
+fn shape<'a>(obs_dim: usize, hidden: &'a [usize], low: &'a [f64], high: &'a [f64]) -> PolicyShape<'a> {
+    PolicyShape {
+        obs_dim,
+        hidden,
+        low,
+        high,
+        activation: Activation::Relu,
+    }
+}
 
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().unwrap()
@@ -21,7 +32,7 @@ fn log_prob_matches_an_independent_f64_computation() {
     for (name, device) in cpu_devices() {
         let low = [-0.4, 0.0, -2.0];
         let high = [0.4, 2.0, 2.0];
-        let actor = SquashedGaussianActor::new(5, &[32, 32], &low, &high, Activation::Relu, &mut rng(), &device);
+        let actor = SquashedGaussianActor::new(shape(5, &[32, 32], &low, &high), &mut rng(), &device);
         let obs = Tensor::<2>::random([N, 5], Distribution::Normal(0.0, 3.0), &device);
         // Wide noise drives |u| well past 5, where the naive log(1 - tanh^2) in f32 is -inf.
         let eps = Tensor::<2>::random([N, 3], Distribution::Normal(0.0, 4.0), &device);
@@ -65,15 +76,7 @@ fn log_prob_matches_an_independent_f64_computation() {
 #[test]
 fn gradients_flow_through_the_reparameterised_sample() {
     for (name, device) in cpu_devices() {
-        let actor = SquashedGaussianActor::new(
-            4,
-            &[16],
-            &[-1.0, -1.0],
-            &[1.0, 1.0],
-            Activation::Relu,
-            &mut rng(),
-            &device,
-        );
+        let actor = SquashedGaussianActor::new(shape(4, &[16], &[-1.0, -1.0], &[1.0, 1.0]), &mut rng(), &device);
         let obs = Tensor::<2>::random([N, 4], Distribution::Normal(0.0, 1.0), &device);
         let eps = Tensor::<2>::random([N, 2], Distribution::Normal(0.0, 1.0), &device);
         let s = actor.sample(obs, eps);
@@ -95,8 +98,8 @@ fn deterministic_modes_stay_inside_the_bounds() {
     let device = Device::flex();
     let (low, high) = ([-0.4, 1.0], [0.4, 3.0]);
     let obs = Tensor::<2>::random([N, 3], Distribution::Normal(0.0, 50.0), &device);
-    let stochastic = SquashedGaussianActor::new(3, &[8], &low, &high, Activation::Relu, &mut rng(), &device);
-    let deterministic = DeterministicActor::new(3, &[8], &low, &high, Activation::Relu, &mut rng(), &device);
+    let stochastic = SquashedGaussianActor::new(shape(3, &[8], &low, &high), &mut rng(), &device);
+    let deterministic = DeterministicActor::new(shape(3, &[8], &low, &high), &mut rng(), &device);
     for a in [
         to_vec(stochastic.deterministic(obs.clone())),
         to_vec(deterministic.forward(obs)),

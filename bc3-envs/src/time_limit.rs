@@ -1,6 +1,6 @@
 //! Gymnasium's `TimeLimit`: `truncated` (never `terminated`) once `max_episode_steps` elapsed.
 
-use bc3_core::{BodyPose, BoxSpace, Env, EnvError, GeomShape, SimState, Step};
+use bc3_core::{Env, EnvError, SimState, Step, Wrapper};
 
 /// Wraps an env and truncates its episodes after `max_episode_steps` steps.
 #[derive(Debug)]
@@ -33,22 +33,15 @@ impl<E: Env> TimeLimit<E> {
         }
         step
     }
-
-    /// The wrapped env.
-    pub fn inner(&self) -> &E {
-        &self.inner
-    }
 }
 
-impl<E: Env> Env for TimeLimit<E> {
-    fn id(&self) -> &str {
-        self.inner.id()
+impl<E: Env> Wrapper for TimeLimit<E> {
+    type Inner = E;
+    fn inner(&self) -> &E {
+        &self.inner
     }
-    fn observation_space(&self) -> &BoxSpace {
-        self.inner.observation_space()
-    }
-    fn action_space(&self) -> &BoxSpace {
-        self.inner.action_space()
+    fn inner_mut(&mut self) -> &mut E {
+        &mut self.inner
     }
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
         self.elapsed = 0;
@@ -62,9 +55,6 @@ impl<E: Env> Env for TimeLimit<E> {
         let step = self.inner.step_f64(action)?;
         Ok(self.count(step))
     }
-    fn dt(&self) -> f64 {
-        self.inner.dt()
-    }
     fn snapshot(&self) -> SimState {
         SimState {
             elapsed_steps: self.elapsed,
@@ -76,19 +66,7 @@ impl<E: Env> Env for TimeLimit<E> {
         self.elapsed = state.elapsed_steps;
         Ok(())
     }
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
-        self.inner.set_qpos_qvel(qpos, qvel)
-    }
     fn max_episode_steps(&self) -> Option<u32> {
         Some(self.max_episode_steps)
-    }
-    fn body_poses(&self) -> Vec<BodyPose> {
-        self.inner.body_poses()
-    }
-    fn body_names(&self) -> Vec<String> {
-        self.inner.body_names()
-    }
-    fn geoms(&self) -> Vec<GeomShape> {
-        self.inner.geoms()
     }
 }

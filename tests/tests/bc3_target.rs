@@ -6,7 +6,7 @@
 use bc3_agents::{Alpha, soft_target};
 use bc3_core::burn::tensor::{Device, Tensor, TensorData};
 use bc3_core::{
-    Activation, Aggregate, AggregateCtx, AggregateRule, BaggingMode, CriticEnsemble, CriticEnsembleConfig,
+    Activation, Aggregate, AggregateCtx, AggregateRule, BaggingMode, CriticEnsemble, CriticEnsembleConfig, PolicyShape,
     ReplayBuffer, SquashedGaussianActor, Transition,
 };
 use rand::{Rng, SeedableRng};
@@ -98,11 +98,13 @@ fn targets(rule_name: &str, rule: Box<dyn Aggregate>) -> (Vec<f64>, Vec<f64>, Ve
         .with_hidden(vec![7, 3])
         .init(&mut ChaCha8Rng::seed_from_u64(4), &device);
     let actor = SquashedGaussianActor::new(
-        OBS,
-        &[8],
-        &[-1.0, -2.0],
-        &[1.0, 0.5],
-        Activation::Relu,
+        PolicyShape {
+            obs_dim: OBS,
+            hidden: &[8],
+            low: &[-1.0, -2.0],
+            high: &[1.0, 0.5],
+            activation: Activation::Relu,
+        },
         &mut rng,
         &device,
     );

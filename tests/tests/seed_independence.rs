@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 
 use bc3_agents::{AgentBuilder, AgentConfig, MemorySink, Trainer, TrainerConfig};
-use bc3_core::{BodyPose, BoxSpace, Env, EnvError, GeomShape, SimState, Step, device_by_name};
+use bc3_core::{Env, Wrapper, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
 /// Wraps an env and records the observation returned by every reset.
@@ -17,47 +17,18 @@ struct RecordResets {
     starts: Vec<Vec<f64>>,
 }
 
-impl Env for RecordResets {
-    fn id(&self) -> &str {
-        self.inner.id()
+impl Wrapper for RecordResets {
+    type Inner = dyn Env;
+    fn inner(&self) -> &Self::Inner {
+        &*self.inner
     }
-    fn observation_space(&self) -> &BoxSpace {
-        self.inner.observation_space()
-    }
-    fn action_space(&self) -> &BoxSpace {
-        self.inner.action_space()
+    fn inner_mut(&mut self) -> &mut Self::Inner {
+        &mut *self.inner
     }
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        let obs = self.inner.reset(seed);
+        let obs = self.inner_mut().reset(seed);
         self.starts.push(obs.clone());
         obs
-    }
-    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        self.inner.step(action)
-    }
-    fn dt(&self) -> f64 {
-        self.inner.dt()
-    }
-    fn snapshot(&self) -> SimState {
-        self.inner.snapshot()
-    }
-    fn restore(&mut self, state: &SimState) -> Result<(), EnvError> {
-        self.inner.restore(state)
-    }
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
-        self.inner.set_qpos_qvel(qpos, qvel)
-    }
-    fn max_episode_steps(&self) -> Option<u32> {
-        self.inner.max_episode_steps()
-    }
-    fn body_poses(&self) -> Vec<BodyPose> {
-        self.inner.body_poses()
-    }
-    fn body_names(&self) -> Vec<String> {
-        self.inner.body_names()
-    }
-    fn geoms(&self) -> Vec<GeomShape> {
-        self.inner.geoms()
     }
 }
 
@@ -73,7 +44,7 @@ fn starts(seed: u64) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     };
     let mut env = record("Hopper-v5");
     let mut eval_env = record("Hopper-v5");
-    let space = env.action_space().clone();
+    let space = Env::action_space(&env).clone();
     let agent = AgentConfig {
         hidden: vec![16],
         ..AgentConfig::sac()

@@ -1,5 +1,5 @@
 //! The run directory's CSV files, each row a serde struct written by the `csv` crate:
-//! `metrics.csv` ([`MetricsRow`], every `decimate`-th update), `episodes.csv` ([`EpisodeRow`]),
+//! `metrics.csv` ([`UpdateStamp`] then [`bc3_agents::UpdateMetrics`], every `decimate`-th update), `episodes.csv` ([`EpisodeRow`]),
 //! `eval.csv` ([`EvalRow`]), and for runs that measure it `bias.csv` (a [`BiasReport`] per
 //! measurement) with `bias-pairs.csv` (a [`bc3_agents::PairValue`] per pair).
 
@@ -12,25 +12,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::run_dir::RunDir;
 
-/// One row of `metrics.csv`: an update's scalars (empty cells where a family has none).
+/// The leading columns of a `metrics.csv` row; the update's [`bc3_agents::UpdateMetrics`] follow (empty
+/// cells where a family has none).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MetricsRow {
+pub struct UpdateStamp {
     /// Env step.
     pub step: u64,
     /// Updates done.
     pub update: u64,
-    /// Mean over members of 0.5 * MSE to the Bellman target.
-    pub critic_loss: f64,
-    /// Actor loss (empty on TD3's delayed updates).
-    pub actor_loss: Option<f64>,
-    /// Temperature loss (learned temperature only).
-    pub alpha_loss: Option<f64>,
-    /// Temperature (stochastic family).
-    pub alpha: Option<f64>,
-    /// Mean critic estimate on the batch.
-    pub q_mean: f64,
-    /// Policy entropy estimate (stochastic family).
-    pub entropy: Option<f64>,
 }
 
 /// One row of `episodes.csv`: a finished training episode.
@@ -102,16 +91,13 @@ impl FileSink {
                 step,
                 update,
                 metrics: m,
-            } if update % self.decimate == 0 => self.metrics.serialize(MetricsRow {
-                step: *step,
-                update: *update,
-                critic_loss: m.critic_loss,
-                actor_loss: m.actor_loss,
-                alpha_loss: m.alpha_loss,
-                alpha: m.alpha,
-                q_mean: m.q_mean,
-                entropy: m.entropy,
-            }),
+            } if update % self.decimate == 0 => {
+                let stamp = UpdateStamp {
+                    step: *step,
+                    update: *update,
+                };
+                self.metrics.serialize((stamp, m))
+            }
             Event::Episode { step, ret, len } => self.episodes.serialize(EpisodeRow {
                 step: *step,
                 ret: *ret,

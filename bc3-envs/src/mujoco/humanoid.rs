@@ -1,14 +1,71 @@
-//! Humanoid-v5 (`gymnasium/envs/mujoco/humanoid_v5.py`, default arguments).
+//! Humanoid-v5 (`gymnasium/envs/mujoco/humanoid_v5.py`, default arguments), and the humanoid
+//! body it shares with HumanoidStandup-v5 ([`HumanoidTask`]).
 
 use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, numpy_pairwise_sum};
 use super::sim::{MujocoSim, Noise};
 
-/// 3-D humanoid: obs `qpos[2:] ++ qvel ++ cinert[1:] ++ cvel[1:] ++ qfrc_actuator[6:] ++
-/// cfrc_ext[1:]` (348); reward 1.25 * mass-centre dx/dt + 5 healthy - ctrl - contact.
+/// What sets one task on Gymnasium's humanoid apart: its id, reset noise, progress and reward.
+pub trait HumanoidReward: std::fmt::Debug + Clone + Default + Send {
+    /// Registered id, e.g. `Humanoid-v5`.
+    const ID: &'static str;
+    /// Reset noise half-width on qpos and qvel.
+    fn reset_noise_scale(&self) -> f64;
+    /// See [`Task::progress`] (x by default).
+    fn progress(&self, sim: &MujocoSim) -> [f64; 2] {
+        [sim.data().qpos()[0], 0.0]
+    }
+    /// See [`Task::outcome`] (the humanoid tasks ignore the action: they read `data.ctrl`).
+    fn outcome(&self, sim: &MujocoSim, before: [f64; 2], after: [f64; 2]) -> Outcome;
+}
+
+/// A task on the humanoid body: obs `qpos[2:] ++ qvel ++ cinert[1:] ++ cvel[1:] ++
+/// qfrc_actuator[6:] ++ cfrc_ext[1:]` (348) and uniform reset noise; reward and termination
+/// from `R`.
+#[derive(Debug, Clone, Default)]
+pub struct HumanoidTask<R> {
+    /// The task's weights (which also say its reward).
+    pub weights: R,
+}
+
+impl<R: HumanoidReward> Task for HumanoidTask<R> {
+    fn id(&self) -> &'static str {
+        R::ID
+    }
+    fn obs_dim(&self, sim: &MujocoSim) -> usize {
+        let nbody = sim.model().nbody() as usize;
+        let nv = sim.init_qvel().len();
+        sim.init_qpos().len() - 2 + nv + (nbody - 1) * (10 + 6 + 6) + (nv - 6)
+    }
+    fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
+        let s = self.weights.reset_noise_scale();
+        sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
+    }
+    fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
+        let d = sim.data();
+        out.extend_from_slice(&d.qpos()[2..]);
+        out.extend_from_slice(d.qvel());
+        out.extend(d.cinert()[1..].iter().flatten());
+        out.extend(d.cvel()[1..].iter().flatten());
+        out.extend_from_slice(&d.qfrc_actuator()[6..]);
+        out.extend(d.cfrc_ext()[1..].iter().flatten());
+    }
+    fn progress(&self, sim: &MujocoSim) -> [f64; 2] {
+        self.weights.progress(sim)
+    }
+    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
+        self.weights.outcome(sim, before, after)
+    }
+}
+
+/// 3-D humanoid walking: reward 1.25 * mass-centre dx/dt + 5 healthy - ctrl - contact,
+/// terminated when the torso leaves z in (1, 2).
+pub type Humanoid = HumanoidTask<HumanoidWeights>;
+
+/// Humanoid-v5's weights (Gymnasium's defaults).
 #[derive(Debug, Clone)]
-pub struct Humanoid {
+pub struct HumanoidWeights {
     /// Weight of the mass centre's `dx/dt` (1.25).
     pub forward_reward_weight: f64,
     /// Weight of `sum(ctrl^2)` (0.1).
@@ -23,7 +80,7 @@ pub struct Humanoid {
     pub reset_noise_scale: f64,
 }
 
-impl Default for Humanoid {
+impl Default for HumanoidWeights {
     fn default() -> Self {
         Self {
             forward_reward_weight: 1.25,
@@ -34,24 +91,6 @@ impl Default for Humanoid {
             reset_noise_scale: 1e-2,
         }
     }
-}
-
-/// The 348-long Humanoid observation, shared with HumanoidStandup.
-pub(crate) fn humanoid_obs(sim: &MujocoSim, out: &mut Vec<f64>) {
-    let d = sim.data();
-    out.extend_from_slice(&d.qpos()[2..]);
-    out.extend_from_slice(d.qvel());
-    out.extend(d.cinert()[1..].iter().flatten());
-    out.extend(d.cvel()[1..].iter().flatten());
-    out.extend_from_slice(&d.qfrc_actuator()[6..]);
-    out.extend(d.cfrc_ext()[1..].iter().flatten());
-}
-
-/// Its length for this model.
-pub(crate) fn humanoid_obs_dim(sim: &MujocoSim) -> usize {
-    let nbody = sim.model().nbody() as usize;
-    let nv = sim.init_qvel().len();
-    sim.init_qpos().len() - 2 + nv + (nbody - 1) * (10 + 6 + 6) + (nv - 6)
 }
 
 /// `sum(ctrl^2)` over the data's controls.
@@ -67,28 +106,15 @@ pub(crate) fn sum_sq_cfrc_ext(sim: &MujocoSim) -> f64 {
     numpy_pairwise_sum(&squares)
 }
 
-/// Uniform reset noise on qpos and qvel.
-pub(crate) fn uniform_reset(sim: &mut MujocoSim, s: f64) -> Result<(), EnvError> {
-    sim.reset_with_noise(Noise::Uniform(s), Noise::Uniform(s))
-}
-
-impl Task for Humanoid {
-    fn id(&self) -> &'static str {
-        "Humanoid-v5"
-    }
-    fn obs_dim(&self, sim: &MujocoSim) -> usize {
-        humanoid_obs_dim(sim)
-    }
-    fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
-        uniform_reset(sim, self.reset_noise_scale)
-    }
-    fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
-        humanoid_obs(sim, out);
+impl HumanoidReward for HumanoidWeights {
+    const ID: &'static str = "Humanoid-v5";
+    fn reset_noise_scale(&self) -> f64 {
+        self.reset_noise_scale
     }
     fn progress(&self, sim: &MujocoSim) -> [f64; 2] {
         sim.mass_center_xy()
     }
-    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, before: [f64; 2], after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, before: [f64; 2], after: [f64; 2]) -> Outcome {
         let dt = sim.dt();
         let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
         let q = sim.data().qpos();

@@ -1,15 +1,16 @@
 //! HumanoidStandup-v5 (`gymnasium/envs/mujoco/humanoidstandup_v5.py`, default arguments).
 
-use bc3_core::{Action, EnvError};
-
-use super::env::{Outcome, Task};
-use super::humanoid::{humanoid_obs, humanoid_obs_dim, sum_sq_cfrc_ext, sum_sq_ctrl, uniform_reset};
+use super::env::Outcome;
+use super::humanoid::{HumanoidReward, HumanoidTask, sum_sq_cfrc_ext, sum_sq_ctrl};
 use super::sim::MujocoSim;
 
 /// Humanoid lying down, rewarded for height: `qpos[2] / timestep - ctrl - impact + 1`; never
 /// terminates. (Gymnasium stores `uph_cost_weight` but never uses it; so do we.)
+pub type HumanoidStandup = HumanoidTask<StandupWeights>;
+
+/// HumanoidStandup-v5's weights (Gymnasium's defaults).
 #[derive(Debug, Clone)]
-pub struct HumanoidStandup {
+pub struct StandupWeights {
     /// Weight of `sum(ctrl^2)` (0.1).
     pub ctrl_cost_weight: f64,
     /// Weight of `sum(cfrc_ext^2)` (5e-7), capped at `impact_cost_max`.
@@ -20,7 +21,7 @@ pub struct HumanoidStandup {
     pub reset_noise_scale: f64,
 }
 
-impl Default for HumanoidStandup {
+impl Default for StandupWeights {
     fn default() -> Self {
         Self {
             ctrl_cost_weight: 0.1,
@@ -31,20 +32,12 @@ impl Default for HumanoidStandup {
     }
 }
 
-impl Task for HumanoidStandup {
-    fn id(&self) -> &'static str {
-        "HumanoidStandup-v5"
+impl HumanoidReward for StandupWeights {
+    const ID: &'static str = "HumanoidStandup-v5";
+    fn reset_noise_scale(&self) -> f64 {
+        self.reset_noise_scale
     }
-    fn obs_dim(&self, sim: &MujocoSim) -> usize {
-        humanoid_obs_dim(sim)
-    }
-    fn reset_model(&self, sim: &mut MujocoSim) -> Result<(), EnvError> {
-        uniform_reset(sim, self.reset_noise_scale)
-    }
-    fn observe(&self, sim: &MujocoSim, out: &mut Vec<f64>) {
-        humanoid_obs(sim, out);
-    }
-    fn outcome(&self, sim: &MujocoSim, _action: Action<'_>, _before: [f64; 2], _after: [f64; 2]) -> Outcome {
+    fn outcome(&self, sim: &MujocoSim, _before: [f64; 2], _after: [f64; 2]) -> Outcome {
         let q = sim.data().qpos();
         let uph = q[2] / sim.timestep();
         let ctrl = self.ctrl_cost_weight * sum_sq_ctrl(sim);

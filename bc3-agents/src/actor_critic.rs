@@ -1,0 +1,219 @@
+//! The one agent all four algorithms are: the critic side every family shares ([`Shared`]) plus
+//! a family's actor and update ([`Family`]), behind one [`Agent`] impl. SAC and BC3 are
+//! [`crate::StochasticActorCritic`], TD3 and DDPG [`crate::DeterministicActorCritic`].
+
+use bc3_core::phase::{Phase, timed};
+use bc3_core::seeding::{self, Stream};
+use bc3_core::{Aggregate, BoxSpace, NamedTensor, PolicyShape, ReplayBuffer, TakeWeights};
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor};
+use rand_chacha::ChaCha8Rng;
+
+use crate::agent::{Agent, BatchPolicy, PendingMetrics, obs_row};
+use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
+use crate::config::AgentConfig;
+use crate::critics::{Critics, adam};
+
+/// What every family's update reads and writes besides its own actor: the config, the
+/// dimensions, the critic ensemble (with the sampling and noise streams) and the update count.
+pub struct Shared {
+    /// The agent's configuration.
+    pub config: AgentConfig,
+    /// Where the networks live (autodiff on top of the backend).
+    pub device: Device,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// The K critics, their targets, rules and streams.
+    pub critics: Critics,
+    /// Gradient updates done so far, counting the one in progress.
+    pub updates: u64,
+}
+
+/// A family's own part of the agent: its actor(s), their optimisers and its update.
+pub trait Family: Sized {
+    /// Builds the actor side: networks of `shape` (the config's widths, the env's bounds),
+    /// weights drawn from `rng` (the run's actor-init stream).
+    fn new(config: &AgentConfig, shape: PolicyShape, rng: &mut ChaCha8Rng, device: &Device) -> Self;
+
+    /// The action for `obs` `[1, obs_dim]` (inner device): explored or deterministic.
+    fn act(&mut self, shared: &mut Shared, obs: Tensor<2>, explore: bool) -> Tensor<2>;
+
+    /// One gradient update (`shared.updates` already counts it).
+    fn update(&mut self, shared: &mut Shared, buffer: &ReplayBuffer) -> PendingMetrics;
+
+    /// Adds the actor side's modules and optimisers to `state`.
+    fn save(&self, state: &mut AgentState);
+
+    /// Restores what [`Family::save`] stored.
+    fn load(&mut self, state: &AgentState) -> Result<(), CheckpointError>;
+
+    /// A frozen copy of the policy the critics evaluate (see [`Agent::rollout_policy`]).
+    fn rollout_policy(&self, shared: &Shared) -> Box<dyn BatchPolicy>;
+
+    /// The online actor's parameters under `actor.*`.
+    fn actor_tensors(&self) -> Vec<NamedTensor>;
+
+    /// Entropy temperature of the soft return (0 without entropy).
+    fn entropy_coef(&self) -> f64;
+}
+
+/// An off-policy actor-critic: the shared critic side and one family's actor.
+pub struct ActorCritic<F> {
+    shared: Shared,
+    family: F,
+}
+
+impl<F: Family> ActorCritic<F> {
+    /// Builds the networks on `device` (seeded by `seed`) for `obs_dim` observations and actions
+    /// in `action_space`, with the given aggregation rules.
+    pub fn new(
+        config: AgentConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        seed: u64,
+        device: &Device,
+        target_rule: Box<dyn Aggregate>,
+        actor_rule: Box<dyn Aggregate>,
+    ) -> Self {
+        let mut init_rng = seeding::rng(seed, Stream::ActorInit, 0);
+        let act_dim = action_space.dim();
+        let shape = PolicyShape {
+            obs_dim,
+            hidden: &config.hidden,
+            low: &action_space.low,
+            high: &action_space.high,
+            activation: config.activation,
+        };
+        let family = F::new(&config, shape, &mut init_rng, device);
+        let critics = Critics::new(&config, (obs_dim, act_dim), seed, device, target_rule, actor_rule);
+        let shared = Shared {
+            config,
+            device: device.clone(),
+            obs_dim,
+            act_dim,
+            critics,
+            updates: 0,
+        };
+        Self { shared, family }
+    }
+
+    /// The family's own state (its actor, temperature, ...).
+    pub fn family(&self) -> &F {
+        &self.family
+    }
+}
+
+impl<F: Family> Agent for ActorCritic<F> {
+    fn name(&self) -> &str {
+        &self.shared.config.name
+    }
+
+    fn act(&mut self, obs: &[f64], explore: bool) -> Vec<f32> {
+        let obs = obs_row(obs, &self.shared.device.clone().inner());
+        let action = self.family.act(&mut self.shared, obs, explore);
+        action.into_data().iter::<f32>().collect()
+    }
+
+    fn update(&mut self, buffer: &ReplayBuffer) -> PendingMetrics {
+        self.shared.updates += 1;
+        self.family.update(&mut self.shared, buffer)
+    }
+
+    fn updates(&self) -> u64 {
+        self.shared.updates
+    }
+
+    fn save_state(&self) -> AgentState {
+        let s = &self.shared;
+        let mut state = AgentState::new(&s.config, s.obs_dim, s.act_dim, s.updates);
+        s.critics.save(&mut state);
+        self.family.save(&mut state);
+        state
+    }
+
+    fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
+        let s = &mut self.shared;
+        state.check_fits(&s.config, s.obs_dim, s.act_dim)?;
+        s.critics.load(state)?;
+        self.family.load(state)?;
+        s.updates = state.updates;
+        Ok(())
+    }
+
+    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64> {
+        let inner = self.shared.device.clone().inner();
+        self.shared.critics.estimate(obs, actions, n, &inner)
+    }
+
+    fn rollout_policy(&self) -> Box<dyn BatchPolicy> {
+        self.family.rollout_policy(&self.shared)
+    }
+
+    fn gamma(&self) -> f64 {
+        self.shared.config.gamma
+    }
+
+    fn entropy_coef(&self) -> f64 {
+        self.family.entropy_coef()
+    }
+
+    fn named_tensors(&self) -> Vec<NamedTensor> {
+        let mut out = self.family.actor_tensors();
+        out.extend(bc3_core::named_tensors("critic", &self.shared.critics.online));
+        out
+    }
+}
+
+/// A trained actor: the autodiff module, its no-autodiff acting copy (refreshed after every
+/// step) and its Adam, stored in checkpoints under `actor`.
+pub struct TrainedActor<A> {
+    /// The module the actor loss differentiates.
+    pub online: A,
+    /// The same weights without autodiff (acting, targets, rollouts).
+    pub eval: A,
+    opt: ModuleOptimizer,
+}
+
+impl<A: Module + TakeWeights> TrainedActor<A> {
+    /// Wraps a freshly built actor with a fresh Adam.
+    pub fn new(online: A) -> Self {
+        Self {
+            eval: online.valid(),
+            online,
+            opt: adam(),
+        }
+    }
+
+    /// One Adam step along `grads`, then the acting copy refreshed.
+    pub fn step(&mut self, lr: f64, grads: GradientsParams) {
+        timed(Phase::Optimiser, || {
+            // The acting copy shares the weights' buffers: release it first (rebuilt below).
+            drop(self.eval.take());
+            let online = self.online.take();
+            self.online = self.opt.step(lr, online, grads);
+        });
+        timed(Phase::TargetUpdate, || self.eval = self.online.valid());
+    }
+
+    /// Adds the actor and its optimiser to `state`.
+    pub fn save(&self, state: &mut AgentState) {
+        state.modules.insert("actor".into(), module_bytes(&self.online));
+        state.optimizers.insert("actor".into(), optimizer_bytes(&self.opt));
+    }
+
+    /// Restores what [`TrainedActor::save`] stored.
+    pub fn load(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
+        self.online = load_module(self.online.clone(), "actor", state)?;
+        self.opt = load_optimizer(adam(), "actor", state)?;
+        self.eval = self.online.valid();
+        Ok(())
+    }
+
+    /// The online actor's parameters under `actor.*`.
+    pub fn tensors(&self) -> Vec<NamedTensor> {
+        bc3_core::named_tensors("actor", &self.online)
+    }
+}
