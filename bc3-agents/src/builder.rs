@@ -4,10 +4,11 @@
 use bc3_core::{Aggregate, BoxSpace};
 use burn::tensor::Device;
 
+use crate::actor_critic::{ActorCritic, Family};
 use crate::agent::Agent;
 use crate::config::{ActorKind, AgentConfig};
-use crate::deterministic::DeterministicActorCritic;
-use crate::stochastic::StochasticActorCritic;
+use crate::deterministic::Deterministic;
+use crate::stochastic::Stochastic;
 
 /// A config that cannot make an agent.
 #[derive(Debug, thiserror::Error)]
@@ -68,24 +69,29 @@ impl AgentBuilder {
         let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
         let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
         Ok(match c.actor {
-            ActorKind::Stochastic => Box::new(StochasticActorCritic::new(
-                c,
-                obs_dim,
-                action_space,
-                seed,
-                device,
-                target,
-                actor,
-            )),
-            ActorKind::Deterministic => Box::new(DeterministicActorCritic::new(
-                c,
-                obs_dim,
-                action_space,
-                seed,
-                device,
-                target,
-                actor,
-            )),
+            ActorKind::Stochastic => boxed::<Stochastic>(c, obs_dim, action_space, seed, device, target, actor),
+            ActorKind::Deterministic => boxed::<Deterministic>(c, obs_dim, action_space, seed, device, target, actor),
         })
     }
+}
+
+/// [`ActorCritic::new`] for family `F`, boxed as the trainer's [`Agent`].
+fn boxed<F: Family + 'static>(
+    config: AgentConfig,
+    obs_dim: usize,
+    action_space: &BoxSpace,
+    seed: u64,
+    device: &Device,
+    target_rule: Box<dyn Aggregate>,
+    actor_rule: Box<dyn Aggregate>,
+) -> Box<dyn Agent> {
+    Box::new(ActorCritic::<F>::new(
+        config,
+        obs_dim,
+        action_space,
+        seed,
+        device,
+        target_rule,
+        actor_rule,
+    ))
 }

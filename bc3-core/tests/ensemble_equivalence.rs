@@ -53,6 +53,16 @@ fn member(ens: &CriticEnsemble, k: usize, device: &Device) -> Vec<Linear> {
         .collect()
 }
 
+/// The K-member ensemble (hidden 16, 8) the equivalence tests compare, and each member copied
+/// out as a separate MLP.
+fn ensemble_and_members(device: &Device) -> (CriticEnsemble, Vec<Vec<Linear>>) {
+    let ens = CriticEnsembleConfig::new(K, OBS, ACT)
+        .with_hidden(vec![16, 8])
+        .init(&mut rng(), device);
+    let members = (0..K).map(|k| member(&ens, k, device)).collect();
+    (ens, members)
+}
+
 fn mlp(layers: &[Linear], x: Tensor<2>) -> Tensor<2> {
     let mut h = layers[0].forward(x);
     for l in &layers[1..] {
@@ -68,10 +78,7 @@ fn random<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
 #[test]
 fn per_member_forward_and_gradients_match_separate_mlps() {
     for (name, device) in cpu_devices() {
-        let ens = CriticEnsembleConfig::new(K, OBS, ACT)
-            .with_hidden(vec![16, 8])
-            .init(&mut rng(), &device);
-        let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
+        let (ens, members) = ensemble_and_members(&device);
         let obs = random([K, N, OBS], &device);
         let act = random([K, N, ACT], &device);
         let coef = random([K, N], &device);
@@ -120,10 +127,7 @@ fn per_member_forward_and_gradients_match_separate_mlps() {
 #[test]
 fn shared_and_all_pairs_entry_points_match_separate_mlps() {
     for (name, device) in cpu_devices() {
-        let ens = CriticEnsembleConfig::new(K, OBS, ACT)
-            .with_hidden(vec![16, 8])
-            .init(&mut rng(), &device);
-        let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
+        let (ens, members) = ensemble_and_members(&device);
 
         // (b) one shared batch, gradients too.
         let obs = random([N, OBS], &device);
@@ -229,10 +233,7 @@ fn from_tensors_rejects_mismatched_bias() {
 #[test]
 fn input_gradients_match_separate_mlps() {
     for (name, device) in cpu_devices() {
-        let ens = CriticEnsembleConfig::new(K, OBS, ACT)
-            .with_hidden(vec![16, 8])
-            .init(&mut rng(), &device);
-        let members: Vec<Vec<Linear>> = (0..K).map(|k| member(&ens, k, &device)).collect();
+        let (ens, members) = ensemble_and_members(&device);
         let coef = random([K, N], &device);
 
         // Shared batch: d/d act of sum_k sum_n coef[k, n] Q_k(obs_n, act_n).

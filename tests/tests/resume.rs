@@ -41,6 +41,15 @@ fn agent(config: &AgentConfig, env_id: &str) -> (Box<dyn Agent>, Box<dyn Env>, B
 }
 
 /// Events that describe learning (throughput is wall-clock and differs by nature).
+/// The error of resuming the checkpoint at `path` into a fresh `config` agent on `env_id`.
+fn resume_error(path: &std::path::Path, config: &AgentConfig, env_id: &str) -> CheckpointError {
+    let (mut a, mut env, mut eval_env) = agent(config, env_id);
+    let checkpoint = Checkpoint::load(path).unwrap();
+    Trainer::resume(checkpoint, a.as_mut(), env.as_mut(), eval_env.as_mut())
+        .err()
+        .unwrap()
+}
+
 fn learning_events(sink: MemorySink) -> Vec<Event> {
     sink.events
         .into_iter()
@@ -111,30 +120,14 @@ fn foreign_and_corrupted_checkpoints_are_refused_and_nothing_is_overwritten() {
     let original = std::fs::read(&path).unwrap();
 
     // Another algorithm.
-    let (mut a, mut env, mut eval_env) = agent(&AgentConfig::td3(), "Pendulum-v1");
-    let err = Trainer::resume(
-        Checkpoint::load(&path).unwrap(),
-        a.as_mut(),
-        env.as_mut(),
-        eval_env.as_mut(),
-    )
-    .err()
-    .unwrap();
+    let err = resume_error(&path, &AgentConfig::td3(), "Pendulum-v1");
     assert!(
         matches!(err, CheckpointError::Incompatible(_)) && err.to_string().contains("'sac'"),
         "{err}"
     );
 
     // Other env dimensions.
-    let (mut a, mut env, mut eval_env) = agent(&AgentConfig::sac(), "InvertedPendulum-v5");
-    let err = Trainer::resume(
-        Checkpoint::load(&path).unwrap(),
-        a.as_mut(),
-        env.as_mut(),
-        eval_env.as_mut(),
-    )
-    .err()
-    .unwrap();
+    let err = resume_error(&path, &AgentConfig::sac(), "InvertedPendulum-v5");
     assert!(
         err.to_string().contains("Pendulum-v1") || err.to_string().contains("dimensions"),
         "{err}"
