@@ -57,7 +57,7 @@ impl AgentBuilder {
         seed: u64,
         device: &Device,
     ) -> Result<Box<dyn Agent>, ConfigError> {
-        let c = self.config;
+        let c = &self.config;
         let err = |reason: String| ConfigError {
             name: c.name.clone(),
             reason,
@@ -66,32 +66,24 @@ impl AgentBuilder {
         if !action_space.is_bounded() {
             return Err(err("the action space must be bounded to scale a tanh policy".into()));
         }
-        let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
-        let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
-        Ok(match c.actor {
-            ActorKind::Stochastic => boxed::<Stochastic>(c, obs_dim, action_space, seed, device, target, actor),
-            ActorKind::Deterministic => boxed::<Deterministic>(c, obs_dim, action_space, seed, device, target, actor),
+        let kind = c.actor;
+        Ok(match kind {
+            ActorKind::Stochastic => self.into_agent::<Stochastic>(obs_dim, action_space, seed, device),
+            ActorKind::Deterministic => self.into_agent::<Deterministic>(obs_dim, action_space, seed, device),
         })
     }
-}
 
-/// [`ActorCritic::new`] for family `F`, boxed as the trainer's [`Agent`].
-fn boxed<F: Family + 'static>(
-    config: AgentConfig,
-    obs_dim: usize,
-    action_space: &BoxSpace,
-    seed: u64,
-    device: &Device,
-    target_rule: Box<dyn Aggregate>,
-    actor_rule: Box<dyn Aggregate>,
-) -> Box<dyn Agent> {
-    Box::new(ActorCritic::<F>::new(
-        config,
-        obs_dim,
-        action_space,
-        seed,
-        device,
-        target_rule,
-        actor_rule,
-    ))
+    /// The agent of family `F` (the config validated), with the rules set or the config's.
+    fn into_agent<F: Family + 'static>(
+        self,
+        obs_dim: usize,
+        space: &BoxSpace,
+        seed: u64,
+        device: &Device,
+    ) -> Box<dyn Agent> {
+        let c = self.config;
+        let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
+        let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
+        Box::new(ActorCritic::<F>::new(c, obs_dim, space, seed, device, target, actor))
+    }
 }
