@@ -75,28 +75,10 @@ impl Critics {
         }
     }
 
-    /// The target rule over the target critics at `(s', next_actions)`, `[B]`, no autodiff.
-    pub fn target_values(&mut self, batch: &Batch, next_actions: Tensor<2>) -> Tensor<1> {
-        target_values(
-            &self.target,
-            self.target_rule.as_ref(),
-            &mut self.agg_ctx,
-            batch,
-            next_actions,
-        )
-    }
-
-    /// [`soft_target`] with this side's target critics, target rule and aggregation stream.
-    pub fn soft_target(
-        &mut self,
-        actor: &SquashedGaussianActor,
-        batch: &Batch,
-        eps: Tensor<2>,
-        alpha: &Alpha,
-        gamma: f64,
-    ) -> Tensor<1> {
-        let rule = self.target_rule.as_ref();
-        soft_target(&self.target, rule, &mut self.agg_ctx, actor, batch, eps, alpha, gamma)
+    /// What the Bellman target reads: the target critics, the target rule and its aggregation
+    /// stream (the arguments [`target_values`] and [`soft_target`] begin with).
+    pub fn target_side(&mut self) -> (&CriticEnsemble, &dyn Aggregate, &mut AggregateCtx) {
+        (&self.target, self.target_rule.as_ref(), &mut self.agg_ctx)
     }
 
     /// One Adam step of every member towards `y`; returns (the loss summed over members, the
