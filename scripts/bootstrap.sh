@@ -39,6 +39,18 @@ for arg in "$@"; do
   esac
 done
 
+# mold links bc3's binaries (burn + rerun) several times faster than GNU ld; scripts/mold-gcc
+# (the linker .cargo/config.toml names) uses it when present and cc's default linker otherwise.
+if ! command -v mold >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    say "installing mold (the fast linker) with apt-get"
+    { apt-get install -y -q mold >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q mold >/dev/null 2>&1; }; } \
+      || say "could not install mold: linking with the default linker (slower, same binaries)"
+  else
+    say "mold not found: linking with the default linker (install mold, e.g. apt-get install mold, to link faster)"
+  fi
+fi
+
 [ "$(uname -s)-$(uname -m)" = "Linux-x86_64" ] \
   || die "only Linux x86_64 is supported by the pinned MuJoCo wheel (this is $(uname -s)-$(uname -m))"
 command -v python3 >/dev/null 2>&1 \

@@ -7,9 +7,9 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
-# The test suite's build (no -p, the same features: burn compiles once for both commands). The
-# wgpu backend in it costs nothing at run time unless `--device wgpu` asks for it.
-build=(--release --quiet --features bc3-core/wgpu --bin bc3-bench)
+# The test suite's CPU build (no -p, flex + ndarray, no GPU code: burn compiles once for both
+# commands). A GPU build is a feature away: `--features bc3-core/wgpu` (see the README).
+build=(--release --quiet --bin bc3-bench)
 if [ "$#" -gt 0 ]; then exec cargo run "${build[@]}" -- "$@"; fi
 cargo build "${build[@]}"
 bin="${CARGO_TARGET_DIR:-$root/target}/release/bc3-bench"

@@ -1,25 +1,21 @@
 #!/usr/bin/env bash
-# The whole test suite: bootstraps MuJoCo, the rerun CLI (to verify .rrd files) and a Vulkan driver if needed, checks formatting and lints, then runs every test
-# of the workspace (unit, integration, doc-tests) in the one release profile.
+# The whole test suite: bootstraps MuJoCo, the rerun CLI (to verify .rrd files) and a Vulkan
+# driver if needed, checks formatting and lints, then runs every test of the workspace (unit,
+# integration, doc-tests) in the one release profile, in two builds that share a target dir:
+#   1. the CPU build (flex + ndarray: what `scripts/run.sh` and `cargo bc3` build), every test;
+#   2. the GPU variant (`--features bc3-core/wgpu`), only the two GPU test binaries (`gpu`,
+#      `gpu_train`), on whatever Vulkan driver there is: lavapipe, Mesa's software one, where no
+#      GPU is. Cargo keeps both builds, so later runs rebuild neither.
+# Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the GPU
+# stage then runs only with BC3_GPU_TESTS=1.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh" --rerun
 cd "$root"
 cargo fmt --all -- --check
-# The suite builds the wgpu backend too (one build: burn compiles once, with it) and runs the
-# GPU tests on whatever Vulkan driver there is: lavapipe, Mesa's software one, where no GPU is.
-features=(--features bc3-core/wgpu)
-# Mesa's Vulkan loader wants a runtime directory (else it prints an error per device it opens).
-export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/bc3-xdg-$(id -u)}"
-mkdir -p -m 700 "$XDG_RUNTIME_DIR"
-if "$root/scripts/vulkan_local.sh"; then
-  export BC3_REQUIRE_WGPU=1 # the GPU tests must not skip
-else
-  echo "test.sh: no Vulkan driver (see the message above); the GPU tests will skip" >&2
-  export BC3_NO_VULKAN=1
-fi
-# Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe).
-cargo clippy --workspace --all-targets "${features[@]}" -- -D warnings
+# Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe),
+# on the CPU build's sources (code behind the GPU features is type-checked by stage 2's build).
+cargo clippy --workspace --all-targets -- -D warnings
 # The .rrd read-back test must not skip here (it may when a bare `cargo test` lacks the venv).
 export BC3_REQUIRE_RERUN=1
 export BC3_REQUIRE_MKL=1 # the bootstrap installs MKL; its tests must not skip in CI
@@ -31,4 +27,20 @@ if slurm_env="$("$root/scripts/slurm_local.sh" start)"; then
 else
   echo "test.sh: no local SLURM (see the message above); the SLURM test will skip" >&2
 fi
-cargo test --release --workspace "${features[@]}" "$@"
+echo "test.sh: stage 1 of 2, the CPU build" >&2
+cargo test --release --workspace "$@"
+if [ "$#" -gt 0 ] && [ "${BC3_GPU_TESTS:-0}" != 1 ]; then
+  echo "test.sh: filtered run: GPU stage skipped (BC3_GPU_TESTS=1 runs it)" >&2
+  exit 0
+fi
+# Mesa's Vulkan loader wants a runtime directory (else it prints an error per device it opens).
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/bc3-xdg-$(id -u)}"
+mkdir -p -m 700 "$XDG_RUNTIME_DIR"
+if "$root/scripts/vulkan_local.sh"; then
+  export BC3_REQUIRE_WGPU=1 # the GPU tests must not skip
+else
+  echo "test.sh: no Vulkan driver (see the message above); the GPU tests will skip" >&2
+  export BC3_NO_VULKAN=1
+fi
+echo "test.sh: stage 2 of 2, the GPU variant (--features bc3-core/wgpu): the GPU tests" >&2
+cargo test --release --workspace --features bc3-core/wgpu --test gpu --test gpu_train

@@ -143,7 +143,7 @@ impl<F: Family> Agent for ActorCritic<F> {
         Ok(())
     }
 
-    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64> {
+    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> crate::bias::CriticEstimates {
         let inner = self.shared.device.clone().inner();
         self.shared.critics.estimate(obs, actions, n, &inner)
     }

@@ -144,10 +144,10 @@ pub trait Agent {
     /// Continues from a saved state; refuses one from another algorithm or other dimensions.
     fn load_state(&mut self, state: &AgentState) -> Result<(), CheckpointError>;
 
-    /// The critics' estimate Q(s, a) aggregated by the target rule (what the Bellman target
-    /// believes), for `obs` `[n, obs_dim]` and `actions` `[n, act_dim]`: `[n]`. Touches no
-    /// training stream (the bias experiment must not change the run).
-    fn estimate_values(&self, obs: &[f32], actions: &[f32], n: usize) -> Vec<f64>;
+    /// The critics' Q(s, a) for `obs` `[n, obs_dim]` and `actions` `[n, act_dim]`: aggregated
+    /// by the target rule (what the Bellman target believes) `[n]`, and every member's `[K, n]`.
+    /// Touches no training stream (the bias experiment must not change the run).
+    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> crate::bias::CriticEstimates;
 
     /// A frozen copy of the policy whose Q-function the critics learn (sampled for the
     /// stochastic family, noise-free for the deterministic one), for batched rollouts.

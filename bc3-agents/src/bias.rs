@@ -6,6 +6,11 @@
 //! one batched actor forward per step, and refills a lane from a shared job counter as soon as
 //! its episode ends, so both cores stay busy until the last rollout.
 //!
+//! Two estimates are measured at every pair, so that algorithms can be compared on one
+//! estimator: the agent's own (its target rule: the min of 2 critics for SAC/TD3, the mean of K
+//! for BC3, the one critic for DDPG) and the plain mean over all K members (REDQ's estimate),
+//! with the across-member std of Q (the ensemble's diversity, the paper's mechanism).
+//!
 //! True values are discounted returns until termination or the episode's own time limit (the
 //! stored state carries the time-limit counter), as in the paper and in REDQ. A critic that
 //! bootstraps through truncations therefore looks optimistic on pairs close to the limit.
@@ -32,8 +37,15 @@ pub struct PairValue {
     pub step: u64,
     /// Its index in the replay buffer.
     pub index: usize,
-    /// The critic's aggregated estimate Q(s, a).
+    /// The agent's own estimate Q(s, a): its target rule over the K critics.
     pub estimate: f64,
+    /// The plain mean of the K critics' Q(s, a) (the same number as `estimate` for a mean rule
+    /// or K = 1; NaN in rows written before bc3 measured it).
+    #[serde(default = "nan")]
+    pub mean_estimate: f64,
+    /// Std (ddof 0) of Q(s, a) across the K critics (0 for K = 1; NaN in older rows).
+    #[serde(default = "nan")]
+    pub member_std: f64,
     /// Mean plain discounted return `G = sum_t gamma^t r_t` over the rollouts (the paper's
     /// Figure 1 "true value").
     pub true_mean: f64,
@@ -60,7 +72,14 @@ pub struct BiasReport {
     pub rollouts: usize,
     /// The temperature of the soft return (0 for the deterministic family).
     pub alpha: f64,
-    /// Mean critic estimate.
+    /// Gradient updates the agent had made when measured (0: the critic is still its random
+    /// initialisation, and no claim may use the row). Empty in rows written before bc3 recorded it.
+    #[serde(default)]
+    pub updates: Option<u64>,
+    /// Critic members K.
+    #[serde(default)]
+    pub members: Option<usize>,
+    /// Mean of the agent's own estimate (its target rule) over the pairs.
     pub estimate: f64,
     /// Mean plain Monte-Carlo return.
     pub true_value: f64,
@@ -79,10 +98,30 @@ pub struct BiasReport {
     pub plain_normalized_bias_mean: f64,
     /// Its std (ddof 0) over pairs.
     pub plain_normalized_bias_std: f64,
-    /// Standard error of `true_value` over the M x R returns.
+    /// Standard error of `true_value` over the M pairs, each pair's R returns averaged first
+    /// (a noise-free policy's R rollouts are copies of one, so they are not independent).
     pub true_value_sem: f64,
-    /// Standard error of `soft_true_value` over the M x R soft returns.
+    /// Standard error of `soft_true_value`, likewise over pairs.
     pub soft_true_value_sem: f64,
+    /// Mean over pairs of the plain mean of the K critics (REDQ's estimator, one for all
+    /// algorithms; equal to `estimate` for BC3 and DDPG). NaN in rows written before.
+    #[serde(default = "nan")]
+    pub mean_estimate: f64,
+    /// `mean_estimate - true_value`.
+    #[serde(default = "nan")]
+    pub mean_bias: f64,
+    /// `mean_estimate - soft_true_value`.
+    #[serde(default = "nan")]
+    pub mean_soft_bias: f64,
+    /// REDQ's normalised bias of the member mean against the soft return (mean over pairs).
+    #[serde(default = "nan")]
+    pub mean_normalized_bias_mean: f64,
+    /// Mean over pairs of the across-member std of Q (the ensemble's diversity; 0 for K = 1).
+    #[serde(default = "nan")]
+    pub member_std: f64,
+    /// Standard error over pairs of the per-pair bias of `estimate` against the plain return.
+    #[serde(default = "nan")]
+    pub bias_sem: f64,
     /// Env steps simulated (a noise-free policy's R rollouts from one pair are identical, so
     /// only one is simulated).
     pub env_steps: u64,
@@ -91,6 +130,66 @@ pub struct BiasReport {
     /// Per-pair values (`bias-pairs.csv`, not a column of `bias.csv`).
     #[serde(skip)]
     pub per_pair: Vec<PairValue>,
+}
+
+/// Missing columns of rows written by an older bc3 read as NaN ("not measured").
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// The critics' values at n state-action pairs: what the agent believes (its target rule) and
+/// what each member says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CriticEstimates {
+    /// The target rule's aggregate: `[n]`.
+    pub own: Vec<f64>,
+    /// Every member's Q, member-major: `[K, n]`.
+    pub members: Vec<f64>,
+}
+
+impl CriticEstimates {
+    /// One critic's values (K = 1: own = the member).
+    pub fn single(values: Vec<f64>) -> Self {
+        Self {
+            own: values.clone(),
+            members: values,
+        }
+    }
+
+    /// Pairs n.
+    pub fn len(&self) -> usize {
+        self.own.len()
+    }
+
+    /// Whether there are no pairs.
+    pub fn is_empty(&self) -> bool {
+        self.own.is_empty()
+    }
+
+    /// Members K.
+    pub fn k(&self) -> usize {
+        self.members.len() / self.own.len().max(1)
+    }
+
+    /// Pair j's K member values.
+    fn column(&self, j: usize) -> impl Iterator<Item = f64> + '_ {
+        let n = self.len();
+        (0..self.k()).map(move |k| self.members[k * n + j])
+    }
+
+    /// The plain mean over members at every pair: `[n]`.
+    pub fn member_mean(&self) -> Vec<f64> {
+        (0..self.len())
+            .map(|j| self.column(j).sum::<f64>() / self.k().max(1) as f64)
+            .collect()
+    }
+
+    /// The std (ddof 0) over members at every pair: `[n]`.
+    pub fn member_std(&self) -> Vec<f64> {
+        (0..self.len())
+            .map(|j| std(&self.column(j).collect::<Vec<f64>>()))
+            .collect()
+    }
 }
 
 /// Why a measurement could not be made.
@@ -140,8 +239,9 @@ enum Started {
     Ended(Box<dyn Env>, Done),
 }
 
-/// The critic estimate being measured: `(obs [n, obs_dim], actions [n, act_dim], n) -> [n]`.
-pub type Estimator<'a> = dyn Fn(&[f32], &[f32], usize) -> Vec<f64> + 'a;
+/// The critic estimates being measured: `(obs [n, obs_dim], actions [n, act_dim], n)` -> the
+/// agent's own `[n]` and the members' `[K, n]`.
+pub type Estimator<'a> = dyn Fn(&[f32], &[f32], usize) -> CriticEstimates + 'a;
 
 /// Restores pair `i`'s state in `env` and applies its stored action: the lane of job `job`, or
 /// the env back with the finished rollout when that first step ended the episode.
@@ -267,7 +367,7 @@ fn worker(run: &Rollouts<'_>, mut policy: Box<dyn BatchPolicy>) -> Result<Vec<Do
 pub struct BiasTask<'a> {
     /// The transitions, with simulator states (`keep_states`).
     pub buffer: &'a ReplayBuffer,
-    /// The aggregated critic, `(obs [n, obs_dim], actions [n, act_dim], n) -> [n]`.
+    /// The critics: own estimate `[n]` and members `[K, n]` at `(obs [n, obs_dim], actions [n, act_dim])`.
     pub estimate: &'a Estimator<'a>,
     /// The policy whose Q-function the critic learns.
     pub policy: &'a dyn BatchPolicy,
@@ -281,6 +381,8 @@ pub struct BiasTask<'a> {
     pub config: &'a BiasConfig,
     /// Env step the measurement is labelled with.
     pub step: u64,
+    /// Gradient updates the agent had made (recorded in the report; `None` when unknown).
+    pub updates: Option<u64>,
     /// Seed of the pair sample and of every rollout's noise.
     pub seed: u64,
 }
@@ -318,6 +420,14 @@ pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
         act.extend_from_slice(buffer.action(i));
     }
     let estimates = (task.estimate)(&obs, &act, pairs.len());
+    if estimates.len() != pairs.len() || estimates.members.len() % pairs.len().max(1) != 0 {
+        return Err(BiasError::Config(format!(
+            "the estimator returned {} own and {} member values for {} pairs",
+            estimates.len(),
+            estimates.members.len(),
+            pairs.len()
+        )));
+    }
 
     let threads = if config.threads == 0 {
         rayon::current_num_threads()
@@ -382,6 +492,7 @@ pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
         rollouts: r,
         alpha: task.alpha,
         env_steps,
+        updates: task.updates,
     };
     Ok(report(&raw, started))
 }
@@ -391,21 +502,25 @@ pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
 struct Raw<'a> {
     step: u64,
     pairs: &'a [usize],
-    estimates: &'a [f64],
+    estimates: &'a CriticEstimates,
     ret: &'a [f64],
     soft: &'a [f64],
     rollouts: usize,
     alpha: f64,
     env_steps: u64,
+    updates: Option<u64>,
 }
 
-/// REDQ's normalisation per pair, `(Q - G) / max(|G|, 10)`: (mean, std) over pairs.
-fn normalized_bias(pairs: &[PairValue], g: impl Fn(&PairValue) -> f64) -> (f64, f64) {
-    let v: Vec<f64> = pairs
-        .iter()
-        .map(|p| (p.estimate - g(p)) / g(p).abs().max(10.0))
-        .collect();
+/// REDQ's normalisation per pair, `(Q - G) / max(|G|, 10)` for estimate `q` and return `g`:
+/// (mean, std) over pairs.
+fn normalized_bias(pairs: &[PairValue], q: impl Fn(&PairValue) -> f64, g: impl Fn(&PairValue) -> f64) -> (f64, f64) {
+    let v: Vec<f64> = pairs.iter().map(|p| (q(p) - g(p)) / g(p).abs().max(10.0)).collect();
     (mean(&v), std(&v))
+}
+
+/// Standard error of the mean of `v` (ddof 0, as numpy's `std / sqrt(n)`).
+fn sem(v: &[f64]) -> f64 {
+    std(v) / (v.len().max(1) as f64).sqrt()
 }
 
 /// The summary statistics of `raw`.
@@ -419,7 +534,9 @@ fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
         rollouts: r,
         alpha,
         env_steps,
+        updates,
     } = *raw;
+    let (member_mean, member_std) = (estimates.member_mean(), estimates.member_std());
     let per_pair: Vec<PairValue> = pairs
         .iter()
         .enumerate()
@@ -428,7 +545,9 @@ fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
             PairValue {
                 step,
                 index,
-                estimate: estimates[p],
+                estimate: estimates.own[p],
+                mean_estimate: member_mean[p],
+                member_std: member_std[p],
                 true_mean: mean(g),
                 true_std: std(g),
                 soft_mean: mean(gs),
@@ -436,17 +555,24 @@ fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
             }
         })
         .collect();
-    let (normalized_bias_mean, normalized_bias_std) = normalized_bias(&per_pair, |p| p.soft_mean);
-    let (plain_normalized_bias_mean, plain_normalized_bias_std) = normalized_bias(&per_pair, |p| p.true_mean);
-    let estimate = mean(estimates);
+    let (normalized_bias_mean, normalized_bias_std) = normalized_bias(&per_pair, |p| p.estimate, |p| p.soft_mean);
+    let (plain_normalized_bias_mean, plain_normalized_bias_std) =
+        normalized_bias(&per_pair, |p| p.estimate, |p| p.true_mean);
+    let (mean_normalized_bias_mean, _) = normalized_bias(&per_pair, |p| p.mean_estimate, |p| p.soft_mean);
+    let estimate = mean(&estimates.own);
+    let mean_estimate = mean(&member_mean);
     let true_value = mean(ret);
     let soft_true_value = mean(soft);
-    let sem = |v: &[f64]| std(v) / (v.len().max(1) as f64).sqrt();
+    // Standard errors over pairs: the R rollouts of one pair share its start (and are copies of
+    // one rollout for a noise-free policy), so pairs, not rollouts, are the independent draws.
+    let of_pairs = |f: &dyn Fn(&PairValue) -> f64| -> Vec<f64> { per_pair.iter().map(f).collect() };
     BiasReport {
         step,
         pairs: pairs.len(),
         rollouts: r,
         alpha,
+        updates,
+        members: Some(estimates.k()),
         estimate,
         true_value,
         bias: estimate - true_value,
@@ -456,16 +582,22 @@ fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
         normalized_bias_std,
         plain_normalized_bias_mean,
         plain_normalized_bias_std,
-        true_value_sem: sem(ret),
-        soft_true_value_sem: sem(soft),
+        true_value_sem: sem(&of_pairs(&|p| p.true_mean)),
+        soft_true_value_sem: sem(&of_pairs(&|p| p.soft_mean)),
+        mean_estimate,
+        mean_bias: mean_estimate - true_value,
+        mean_soft_bias: mean_estimate - soft_true_value,
+        mean_normalized_bias_mean,
+        member_std: mean(&member_std),
+        bias_sem: sem(&of_pairs(&|p| p.estimate - p.true_mean)),
         env_steps,
         seconds: started.elapsed().as_secs_f64(),
         per_pair,
     }
 }
 
-/// [`measure_bias`] for an agent: its target-rule estimate, its rollout policy, its gamma and
-/// temperature.
+/// [`measure_bias`] for an agent: its target-rule and member estimates, its rollout policy,
+/// its gamma, temperature and update count.
 pub fn measure_agent_bias(
     agent: &dyn crate::agent::Agent,
     buffer: &ReplayBuffer,
@@ -475,7 +607,7 @@ pub fn measure_agent_bias(
     seed: u64,
 ) -> Result<BiasReport, BiasError> {
     let policy = agent.rollout_policy();
-    let estimate = |o: &[f32], a: &[f32], n: usize| agent.estimate_values(o, a, n);
+    let estimate = |o: &[f32], a: &[f32], n: usize| agent.critic_estimates(o, a, n);
     measure_bias(&BiasTask {
         buffer,
         estimate: &estimate,
@@ -485,6 +617,7 @@ pub fn measure_agent_bias(
         alpha: agent.entropy_coef(),
         config,
         step,
+        updates: Some(agent.updates()),
         seed,
     })
 }

@@ -7,6 +7,13 @@
 //! each network and optimiser as burn's own record bytes (burnpack). A truncated or corrupted
 //! file is refused before anything loads; files of earlier formats (1-3: bincode) are refused
 //! with a message saying how to go on.
+//!
+//! Compatibility from format 4 on: a checkpoint written by this version loads in every later
+//! one. A change to the layout gets a new magic, and [`Checkpoint::load`] keeps reading the
+//! previous magic and migrating its record (new fields with `#[serde(default)]` need no new
+//! format at all). `tests/fixtures/checkpoints/*-format4.bc3` are checkpoints committed when
+//! format 4 was current; the `checkpoint_fixture` test loads and resumes them bit-exactly, so a
+//! change that forgets the migration fails CI.
 
 use std::collections::BTreeMap;
 use std::fs;

@@ -13,6 +13,7 @@ use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
 use crate::agent::{Alpha, rows, to_f64};
+use crate::bias::CriticEstimates;
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{ActorBatch, AgentConfig};
 
@@ -104,15 +105,19 @@ impl Critics {
         self.actor_rule.aggregate(q, &mut self.agg_ctx)
     }
 
-    /// The target rule over the online critics at `(obs, actions)` (`[n, *]` rows), without
-    /// autodiff and with its own aggregation stream: `[n]`.
-    pub fn estimate(&self, obs: &[f32], actions: &[f32], n: usize, device: &Device) -> Vec<f64> {
+    /// The online critics at `(obs, actions)` (`[n, *]` rows), without autodiff: the target
+    /// rule's aggregate (with its own aggregation stream) `[n]` and every member's `[K, n]`.
+    pub fn estimate(&self, obs: &[f32], actions: &[f32], n: usize, device: &Device) -> CriticEstimates {
         let q = self
             .online
             .valid()
             .forward_shared(rows(obs, n, device), rows(actions, n, device));
         let mut ctx = AggregateCtx::new(seeding::derive(self.seed, Stream::Aggregate, 1));
-        to_f64(self.target_rule.aggregate(q, &mut ctx))
+        let members: Vec<f64> = q.clone().into_data().iter::<f32>().map(f64::from).collect();
+        CriticEstimates {
+            own: to_f64(self.target_rule.aggregate(q, &mut ctx)),
+            members,
+        }
     }
 
     /// The actor step's observations `[N, obs_dim]`: the critic batch's rows, or a fresh draw

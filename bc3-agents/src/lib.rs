@@ -29,7 +29,7 @@ pub mod trainer;
 
 pub use actor_critic::{ActorCritic, Family, Shared, TrainedActor};
 pub use agent::{Agent, Alpha, BatchPolicy, PendingMetrics, UpdateMetrics};
-pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, measure_bias};
+pub use bias::{BiasError, BiasReport, BiasTask, CriticEstimates, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::SinkMarks;
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};

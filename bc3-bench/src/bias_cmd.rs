@@ -74,12 +74,15 @@ pub fn run(args: &BiasArgs) -> Result<()> {
     let r = measure_agent_bias(agent.as_ref(), &checkpoint.buffer, &factory, &config, step, args.seed)
         .with_context(|| format!("measuring the bias of {}", path.display()))?;
     println!(
-        "{} on {} at step {step}: estimate {:.2}; plain return {:.2} (+- {:.2} s.e.), bias {:+.2}; \
+        "{} on {} at step {step}: estimate {:.2} (mean of the {} critics {:.2}, std across them {:.2}); plain return {:.2} (+- {:.2} s.e.), bias {:+.2}; \
          soft return (alpha {}) {:.2} (+- {:.2} s.e.), bias {:+.2}; REDQ normalised bias {:+.3} +- {:.3} \
          (plain: {:+.3} +- {:.3}); {} pairs x {} rollouts, {} env steps in {:.1} s",
         run.agent.name,
         run.env,
         r.estimate,
+        r.members.unwrap_or(0),
+        r.mean_estimate,
+        r.member_std,
         r.true_value,
         r.true_value_sem,
         r.bias,

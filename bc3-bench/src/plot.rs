@@ -404,16 +404,30 @@ fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str
                     points: curve(&|b| b.true_value),
                 }
             };
+            let mut series = vec![
+                Series {
+                    label: "own estimate (target rule)".into(),
+                    colour: 0,
+                    points: curve(&|b| b.estimate),
+                },
+                truth,
+            ];
+            // The member mean (one estimator for all algorithms), where it differs from the
+            // agent's own (min-of-2 rules) and was measured.
+            let differs = rs
+                .iter()
+                .flat_map(|r| &r.bias)
+                .any(|b| b.mean_estimate.is_finite() && (b.mean_estimate - b.estimate).abs() > 1e-9);
+            if differs {
+                series.push(Series {
+                    label: "mean of all critics".into(),
+                    colour: 2,
+                    points: curve(&|b| b.mean_estimate),
+                });
+            }
             Panel {
                 title: format!("{algo} on {env} (n={})", rs.len()),
-                series: vec![
-                    Series {
-                        label: "critic estimate".into(),
-                        colour: 0,
-                        points: curve(&|b| b.estimate),
-                    },
-                    truth,
-                ],
+                series,
             }
         })
         .collect();

@@ -33,13 +33,18 @@ pub struct ReportArgs {
 /// lowers the noise of a single 10-episode evaluation without reaching far back.
 const FINAL_EVALS: usize = 5;
 
-/// `(mean, 95% CI half-width)` of `values` over seeds (Student's t).
-fn ci(values: &[f64]) -> (f64, f64) {
-    (stats::mean(values), stats::ci95_half_width(values))
+/// `(mean, 95% CI half-width)` of `values` over seeds (Student's t); no half-width for fewer
+/// than two seeds.
+fn ci(values: &[f64]) -> (f64, Option<f64>) {
+    (stats::mean(values), stats::ci95(values))
 }
 
-fn fmt_ci((m, h): (f64, f64), digits: usize) -> String {
-    format!("{m:.digits$} ± {h:.digits$}")
+fn fmt_ci((m, h): (f64, Option<f64>), digits: usize) -> String {
+    match h {
+        _ if m.is_nan() => "not measured".into(),
+        Some(h) => format!("{m:.digits$} ± {h:.digits$}"),
+        None => format!("{m:.digits$} (1 seed: no interval)"),
+    }
 }
 
 /// Per-seed final return: the mean of the last [`FINAL_EVALS`] evaluations.
@@ -49,19 +54,14 @@ fn final_return(r: &RunResults) -> Option<f64> {
     (!tail.is_empty()).then(|| stats::mean(&tail))
 }
 
-/// Welch's 95% CI of `mean(a) - mean(b)`: `(difference, half-width)`.
+/// Welch's 95% CI of `mean(a) - mean(b)`: `(difference, half-width)`; `None` without 2
+/// values in each.
 fn diff_ci(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
-    if a.len() < 2 || b.len() < 2 {
-        return None;
-    }
-    // (mean, squared standard error, n)
-    let moments = |v: &[f64]| (stats::mean(v), stats::sample_var(v) / v.len() as f64, v.len() as f64);
-    let ((ma, sa, na), (mb, sb, nb)) = (moments(a), moments(b));
-    let se2 = sa + sb;
-    // Welch-Satterthwaite degrees of freedom, rounded down (conservative).
-    let df = se2.powi(2) / (sa.powi(2) / (na - 1.0) + sb.powi(2) / (nb - 1.0)).max(1e-300);
-    Some((ma - mb, stats::t975(df.floor().max(1.0) as usize) * se2.sqrt()))
+    stats::welch_ci95(a, b)
 }
+
+/// What fewer than two seeds in a group allow.
+const NEEDS_SEEDS: &str = "needs >= 2 seeds";
 
 /// The verdict on "x > 0" (or "x < 0" with `positive = false`) from a 95% CI.
 fn verdict((m, h): (f64, f64), positive: bool) -> &'static str {
@@ -73,6 +73,26 @@ fn verdict((m, h): (f64, f64), positive: bool) -> &'static str {
     }
 }
 
+/// The verdict on the sign of the mean of `values` over seeds (see [`verdict`]): none from
+/// fewer than two seeds, or from values that were not measured.
+fn sign_verdict(values: &[f64], positive: bool) -> &'static str {
+    if values.iter().any(|v| v.is_nan()) {
+        return "not measured by these runs";
+    }
+    match stats::ci95(values) {
+        Some(h) => verdict((stats::mean(values), h), positive),
+        None => NEEDS_SEEDS,
+    }
+}
+
+/// The verdict on "mean(a) > mean(b)" from Welch's interval of the difference.
+fn diff_verdict(a: &[f64], b: &[f64]) -> &'static str {
+    if a.iter().chain(b).any(|v| v.is_nan()) {
+        return "not measured by these runs";
+    }
+    diff_ci(a, b).map_or(NEEDS_SEEDS, |c| verdict(c, true))
+}
+
 /// Runs of one experiment grouped by algorithm, BC3 first.
 fn by_algo(runs: &[RunResults]) -> Vec<(String, Vec<&RunResults>)> {
     let mut groups: BTreeMap<(usize, String), Vec<&RunResults>> = BTreeMap::new();
@@ -82,20 +102,21 @@ fn by_algo(runs: &[RunResults]) -> Vec<(String, Vec<&RunResults>)> {
     groups.into_iter().map(|((_, a), rs)| (a, rs)).collect()
 }
 
-/// The steps every run of `rs` measured bias at.
+/// The steps every run of `rs` measured bias at after its first gradient update (the only
+/// rows claims use).
 fn common_bias_steps(rs: &[&RunResults]) -> Vec<u64> {
     let mut steps: Vec<u64> = rs
         .first()
-        .map(|r| r.bias.iter().map(|b| b.step).collect())
+        .map(|r| r.bias.iter().filter(|b| r.trained(b)).map(|b| b.step).collect())
         .unwrap_or_default();
-    steps.retain(|s| rs.iter().all(|r| r.bias.iter().any(|b| b.step == *s)));
+    steps.retain(|s| rs.iter().all(|r| r.bias.iter().any(|b| b.step == *s && r.trained(b))));
     steps
 }
 
 /// Per-seed values of `f` at bias step `step`.
-fn at_step(rs: &[&RunResults], step: u64, f: impl Fn(&crate::results::BiasRow) -> f64) -> Vec<f64> {
+fn at_step(rs: &[&RunResults], step: u64, f: impl Fn(&RunResults, &crate::results::BiasRow) -> f64) -> Vec<f64> {
     rs.iter()
-        .filter_map(|r| r.bias.iter().find(|b| b.step == step).map(&f))
+        .filter_map(|r| r.bias.iter().find(|b| b.step == step).map(|b| f(r, b)))
         .collect()
 }
 
@@ -123,89 +144,233 @@ fn returns_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
 
 fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
     md.push_str(
-        "| algorithm | step | seeds | critic estimate | plain return | bias (plain) | soft return | bias (soft) | REDQ normalised bias |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| algorithm | step | seeds | own estimate (target rule) | mean of all critics | std across critics | plain return | bias, own (plain) | bias, mean of critics (plain) | soft return | bias, own (soft) | bias, mean of critics (soft) | REDQ normalised bias (own) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (algo, rs) in groups {
-        for step in common_bias_steps(rs) {
-            let v = |f: fn(&crate::results::BiasRow) -> f64| fmt_ci(ci(&at_step(rs, step, f)), 1);
-            let norm = ci(&at_step(rs, step, |b| b.normalized_bias_mean));
+        let mut steps: Vec<u64> = rs.iter().flat_map(|r| r.bias.iter().map(|b| b.step)).collect();
+        steps.sort_unstable();
+        steps.dedup();
+        for step in steps {
+            let measured: Vec<&RunResults> = rs
+                .iter()
+                .copied()
+                .filter(|r| r.bias.iter().any(|b| b.step == step))
+                .collect();
+            let v = |f: &dyn Fn(&RunResults, &crate::results::BiasRow) -> f64, digits| {
+                fmt_ci(ci(&at_step(&measured, step, f)), digits)
+            };
+            let untrained = measured
+                .iter()
+                .any(|r| r.bias.iter().any(|b| b.step == step && !r.trained(b)));
+            let mark = if untrained {
+                " (before the first update: left out of the claims)"
+            } else {
+                ""
+            };
             let _ = writeln!(
                 md,
-                "| {algo} | {step} | {} | {} | {} | {} | {} | {} | {} |",
-                rs.len(),
-                v(|b| b.estimate),
-                v(|b| b.true_value),
-                v(|b| b.bias),
-                v(|b| b.soft_true_value),
-                v(|b| b.soft_bias),
-                fmt_ci(norm, 3)
+                "| {algo} | {step}{mark} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                measured.len(),
+                v(&|_, b| b.estimate, 1),
+                v(&|r, b| b.true_value + r.mean_bias(b, false), 1),
+                v(&|_, b| b.member_std, 1),
+                v(&|_, b| b.true_value, 1),
+                v(&|_, b| b.bias, 1),
+                v(&|r, b| r.mean_bias(b, false), 1),
+                v(&|_, b| b.soft_true_value, 1),
+                v(&|_, b| b.soft_bias, 1),
+                v(&|r, b| r.mean_bias(b, true), 1),
+                v(&|_, b| b.normalized_bias_mean, 3),
             );
         }
     }
     md.push('\n');
 }
 
-/// Figure 1's claims: DDPG over-, SAC under-estimates, BC3 is closest, at the last bias step
-/// common to the runs involved, for the plain and the soft return. A claim whose algorithms have
-/// no runs yet says so.
+/// The critic estimate a bias claim reads: the same for every algorithm in one claim.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Estimator {
+    /// The plain mean over all K critics (REDQ's estimate; BC3's and DDPG's own).
+    MeanOfCritics,
+    /// The agent's own target rule (min of 2 for SAC/TD3, mean of K for BC3, the one critic).
+    Own,
+}
+
+impl Estimator {
+    fn label(self) -> &'static str {
+        match self {
+            Self::MeanOfCritics => "mean of all critics",
+            Self::Own => "own estimate (target rule)",
+        }
+    }
+
+    /// A run's bias at a row under this estimator, against the plain or the soft return.
+    fn bias(self, r: &RunResults, b: &crate::results::BiasRow, soft: bool) -> f64 {
+        match (self, soft) {
+            (Self::MeanOfCritics, _) => r.mean_bias(b, soft),
+            (Self::Own, false) => b.bias,
+            (Self::Own, true) => b.soft_bias,
+        }
+    }
+}
+
+/// Fields of `[agent]` in which a controlled pair may differ: the ensemble, and the name.
+const ENSEMBLE_KEYS: [&str; 5] = ["name", "members", "bagging", "target_rule", "actor_rule"];
+
+/// Whether two groups differ only in the critic ensemble (same hyperparameters and schedule
+/// otherwise): a gap between them is the ensemble's.
+fn controlled(a: &[&RunResults], b: &[&RunResults]) -> bool {
+    let strip = |t: &toml::Table, keys: &[&str]| -> toml::Table {
+        t.iter()
+            .filter(|(k, _)| !keys.contains(&k.as_str()))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect()
+    };
+    match (a.first(), b.first()) {
+        (Some(x), Some(y)) => {
+            x.env == y.env
+                && strip(&x.agent, &ENSEMBLE_KEYS) == strip(&y.agent, &ENSEMBLE_KEYS)
+                && strip(&x.trainer, &["seed"]) == strip(&y.trainer, &["seed"])
+        }
+        _ => false,
+    }
+}
+
+/// "controlled" or "paper presets" for a comparison of BC3 with `other`.
+fn comparison_kind(bc3: &[&RunResults], other: &[&RunResults]) -> &'static str {
+    if controlled(bc3, other) {
+        "controlled: the two differ only in the critic ensemble"
+    } else {
+        "not controlled: the presets differ in more than the ensemble (learning rate, temperature, warm-up)"
+    }
+}
+
+/// One claim's numbers under one estimator at `step`: what the line says after the claim.
+fn claim_text(
+    step: u64,
+    sets: &[(&str, &[&RunResults])],
+    test: &dyn Fn(&[Vec<f64>]) -> (String, &'static str),
+    estimator: Estimator,
+    soft: bool,
+) -> String {
+    let values: Vec<Vec<f64>> = sets
+        .iter()
+        .map(|(_, rs)| at_step(rs, step, |r, b| estimator.bias(r, b, soft)))
+        .collect();
+    let (numbers, v) = test(&values);
+    format!("{}: {numbers} → **{v}**", estimator.label())
+}
+
+/// Figure 1's claims at the last bias step common to the runs involved (rows after the first
+/// update only), for the plain and the soft return. Each claim is judged under the mean of all
+/// critics (one estimator for every algorithm) with the agents' own estimates beside it; the
+/// theorems' signed ordering (bias DDPG >= BC3 >= SAC) stands beside the paper's |bias| claims.
 fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
-    type Row = crate::results::BiasRow;
     let find = |name: &str| groups.iter().find(|(a, _)| a == name).map(|(_, rs)| rs.as_slice());
     let last_step = |sets: &[&[&RunResults]]| {
         let all: Vec<&RunResults> = sets.iter().flat_map(|s| s.iter().copied()).collect();
         common_bias_steps(&all).last().copied()
     };
     let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<f64>>();
-    for (which, f) in [
-        ("plain return", (|b: &Row| b.bias) as fn(&Row) -> f64),
-        ("soft return", |b: &Row| b.soft_bias),
-    ] {
+    let n = |v: &[f64]| v.len();
+    // Every SAC-like group (the paper preset and controlled variants): min-of-2 stochastic.
+    let sacs: Vec<(&str, &[&RunResults])> = groups
+        .iter()
+        .filter(|(a, _)| a.starts_with("sac"))
+        .map(|(a, rs)| (a.as_str(), rs.as_slice()))
+        .collect();
+    let bc3 = find("bc3");
+    let ddpg = find("ddpg");
+    let estimators = [Estimator::MeanOfCritics, Estimator::Own];
+    for (which, soft) in [("plain return", false), ("soft return", true)] {
         let _ = writeln!(md, "- Against the {which}:");
-        for (algo, claim, over) in [
-            ("ddpg", "DDPG overestimates", true),
-            ("sac", "SAC underestimates", false),
-        ] {
-            match find(algo).and_then(|rs| last_step(&[rs]).map(|s| (rs, s))) {
-                Some((rs, step)) => {
-                    let b = ci(&at_step(rs, step, f));
-                    let _ = writeln!(
-                        md,
-                        "  - \"{claim}\": bias at step {step} {} (n = {}) → **{}**;",
-                        fmt_ci(b, 1),
-                        rs.len(),
-                        verdict(b, over)
-                    );
-                }
-                None => {
-                    let _ = writeln!(md, "  - \"{claim}\": no {algo} bias measurements yet;");
-                }
-            }
-        }
-        let bc3 = find("bc3");
-        for other in ["sac", "ddpg"] {
-            let line = match (bc3, find(other)) {
-                (Some(b), Some(o)) => match last_step(&[b, o]) {
+        let mut line =
+            |claim: String, sets: Vec<(&str, &[&RunResults])>, test: &dyn Fn(&[Vec<f64>]) -> (String, &'static str)| {
+                let slices: Vec<&[&RunResults]> = sets.iter().map(|(_, rs)| *rs).collect();
+                let text = match last_step(&slices) {
                     Some(step) => {
-                        let (bb, oo) = (abs(&at_step(b, step, f)), abs(&at_step(o, step, f)));
-                        let v =
-                            diff_ci(&oo, &bb).map_or("too short to tell (needs 2 seeds of each)", |c| verdict(c, true));
-                        format!(
-                            "|bias| at step {step}: BC3 {} (n = {}) vs {other} {} (n = {}) → **{v}** (Welch 95% CI of the difference)",
-                            fmt_ci(ci(&bb), 1),
-                            bb.len(),
-                            fmt_ci(ci(&oo), 1),
-                            oo.len()
-                        )
+                        let parts: Vec<String> = estimators
+                            .iter()
+                            .map(|e| claim_text(step, &sets, test, *e, soft))
+                            .collect();
+                        format!("at step {step}: {}", parts.join("; beside it, "))
                     }
-                    None => "no bias step common to both yet".into(),
-                },
-                (None, _) => "no bc3 runs yet".into(),
-                (_, None) => format!("no {other} runs yet"),
+                    None => "no bias step after the first update common to these runs yet".into(),
+                };
+                let _ = writeln!(md, "  - {claim}: {text};");
             };
-            let _ = writeln!(
-                md,
-                "  - \"BC3 is closer to the true value than {}\": {line};",
-                other.to_uppercase()
+        // The paper's signed claims about single algorithms.
+        if let Some(d) = ddpg {
+            line("\"DDPG overestimates\" (bias > 0)".into(), vec![("ddpg", d)], &|v| {
+                (
+                    format!("bias {} (n = {})", fmt_ci(ci(&v[0]), 1), n(&v[0])),
+                    sign_verdict(&v[0], true),
+                )
+            });
+        }
+        for (name, rs) in &sacs {
+            line(
+                format!("\"SAC underestimates\" ({name}, bias < 0)"),
+                vec![(name, rs)],
+                &|v| {
+                    (
+                        format!("bias {} (n = {})", fmt_ci(ci(&v[0]), 1), n(&v[0])),
+                        sign_verdict(&v[0], false),
+                    )
+                },
+            );
+        }
+        let Some(b) = bc3 else {
+            let _ = writeln!(md, "  - BC3's claims: no bc3 runs yet;");
+            continue;
+        };
+        // "BC3 is closest": |bias| of BC3 below each other's.
+        let others: Vec<(&str, &[&RunResults])> = sacs.iter().copied().chain(ddpg.map(|d| ("ddpg", d))).collect();
+        for (name, rs) in &others {
+            line(
+                format!(
+                    "\"BC3 is closer to the true value than {name}\" (|bias|; {})",
+                    comparison_kind(b, rs)
+                ),
+                vec![("bc3", b), (name, rs)],
+                &|v| {
+                    let (bb, oo) = (abs(&v[0]), abs(&v[1]));
+                    (
+                        format!(
+                            "BC3 {} (n = {}) vs {} (n = {})",
+                            fmt_ci(ci(&bb), 1),
+                            n(&bb),
+                            fmt_ci(ci(&oo), 1),
+                            n(&oo)
+                        ),
+                        diff_verdict(&oo, &bb),
+                    )
+                },
+            );
+        }
+        // The theorems' signed ordering: bias(DDPG) >= bias(BC3) >= bias(SAC).
+        let ordering = |hi: &[f64], lo: &[f64]| -> (String, &'static str) {
+            let d = diff_ci(hi, lo).map_or_else(|| NEEDS_SEEDS.to_string(), |c| format!("{:.1} ± {:.1}", c.0, c.1));
+            (format!("difference {d} (Welch 95% CI)"), diff_verdict(hi, lo))
+        };
+        if let Some(d) = ddpg {
+            line(
+                format!(
+                    "Theorem 3.1, \"bias(DDPG) >= bias(BC3)\" (signed; {})",
+                    comparison_kind(b, d)
+                ),
+                vec![("ddpg", d), ("bc3", b)],
+                &|v| ordering(&v[0], &v[1]),
+            );
+        }
+        for (name, rs) in &sacs {
+            line(
+                format!(
+                    "Theorem 3.2, \"bias(BC3) >= bias({name})\" (signed; {})",
+                    comparison_kind(b, rs)
+                ),
+                vec![("bc3", b), (name, rs)],
+                &|v| ordering(&v[0], &v[1]),
             );
         }
     }
@@ -232,9 +397,9 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
                     "disagrees" => "BC3 worse: disagrees",
                     _ => "no detectable difference at this budget and seed count: too short to tell",
                 };
-                format!("{} → **{v}**", fmt_ci(c, 1))
+                format!("{} → **{v}**", fmt_ci((c.0, Some(c.1)), 1))
             }
-            None => "needs 2 seeds each".into(),
+            None => NEEDS_SEEDS.into(),
         };
         let _ = writeln!(md, "  - vs {algo}: {text};");
     }
@@ -355,13 +520,22 @@ pub fn run(args: &ReportArgs) -> Result<()> {
            steps on **v2** (Humanoid observations 376 vs 348 here, different contact costs), so absolute\n  \
            returns are not comparable with the paper's figures, only orderings at equal budgets.\n\
          - Verdicts are computed, not chosen: a claim \"agrees\" or \"disagrees\" only when the 95% confidence\n  \
-           interval over seeds (Student's t; Welch's for differences) lies on one side; otherwise it is\n  \
-           \"too short to tell\". With 3 seeds the intervals are wide.\n\
-         - Bias: the critic's estimate Q(s, a) of M stored pairs against the Monte-Carlo return of R\n  \
-           rollouts of the current policy restarted from each pair's simulator state. \"Plain\" is the\n  \
+           interval over seeds (Student's t with exact quantiles; Welch's for differences, at its fractional\n  \
+           degrees of freedom) lies on one side; otherwise it is \"too short to tell\". A group with one seed\n  \
+           gives no verdict (\"needs >= 2 seeds\"). With 3 seeds the intervals are wide.\n\
+         - Bias: the critics' estimate Q(s, a) of M stored pairs against the Monte-Carlo return of R\n  \
+           rollouts of the current policy restarted from each pair's simulator state. Two estimators:\n  \
+           the **mean of all critics** (REDQ's, one estimator for every algorithm: each claim is judged on\n  \
+           it) and the agent's **own estimate** (its target rule: min of 2 for SAC/TD3, mean of 5 for BC3,\n  \
+           the one critic for DDPG), shown beside it; the std of Q across critics is the ensemble's\n  \
+           diversity. \"Plain\" is the\n  \
            discounted return (the paper's Figure 1); \"soft\" adds the entropy bonus a soft critic learns,\n  \
            `G_soft = r_0 + sum_{t>=1} gamma^t (r_t - alpha log pi(a_t|s_t))`; REDQ's normalised bias is\n  \
-           `mean over pairs of (Q - G_soft) / max(|G_soft|, 10)` (G_soft = G for DDPG/TD3).\n\
+           `mean over pairs of (Q - G_soft) / max(|G_soft|, 10)` (G_soft = G for DDPG/TD3). Rows measured\n  \
+           before an agent's first gradient update are marked and left out of every claim.\n\
+         - A comparison is **controlled** when the two configs differ only in the critic ensemble (members,\n  \
+           bagging, target and actor rules), computed from their config files; otherwise the presets differ\n  \
+           in learning rate, temperature or warm-up too, and a gap cannot be laid on the ensemble alone.\n\
          - Published returns (the TD3 paper's Table 1, CleanRL, rl-zoo, Tianshou) are final values after\n  \
            1M steps; none reports returns at these short\n  \
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
@@ -391,11 +565,147 @@ mod tests {
     }
 
     #[test]
+    fn one_seed_gives_no_verdict() {
+        assert_eq!(sign_verdict(&[5.0], true), NEEDS_SEEDS);
+        assert_eq!(diff_verdict(&[5.0], &[1.0, 2.0]), NEEDS_SEEDS);
+        assert_eq!(sign_verdict(&[5.0, 6.0, 7.0], true), "agrees");
+        assert_eq!(sign_verdict(&[5.0, f64::NAN], true), "not measured by these runs");
+        assert_eq!(fmt_ci(ci(&[3.0]), 1), "3.0 (1 seed: no interval)");
+    }
+
+    /// A run of `algo` with bias rows `(step, updates, bias, mean_bias)`.
+    fn run(algo: &str, seed: u64, agent: &str, rows: &[(u64, Option<u64>, f64, f64)]) -> RunResults {
+        let agent: toml::Table = toml::from_str(agent).unwrap();
+        let trainer: toml::Table = toml::from_str(&format!("learning_starts = 100\nseed = {seed}")).unwrap();
+        let bias = rows
+            .iter()
+            .map(|&(step, updates, bias, mean_bias)| {
+                let mut row: crate::results::BiasRow = csv::Reader::from_reader(
+                    "step,pairs,rollouts,alpha,estimate,true_value,bias,soft_true_value,soft_bias,normalized_bias_mean,normalized_bias_std,plain_normalized_bias_mean,plain_normalized_bias_std,true_value_sem,soft_true_value_sem,env_steps,seconds\n0,1,1,0,0,0,0,0,0,0,0,0,0,0,0,0,0\n".as_bytes(),
+                )
+                .deserialize()
+                .next()
+                .unwrap()
+                .unwrap();
+                (row.step, row.updates, row.bias, row.soft_bias) = (step, updates, bias, bias);
+                (row.mean_bias, row.mean_soft_bias) = (mean_bias, mean_bias);
+                row
+            })
+            .collect();
+        RunResults {
+            algo: algo.into(),
+            env: "Walker2d-v5".into(),
+            seed,
+            eval: vec![(1000, 1.0)],
+            bias,
+            learning_starts: 100,
+            agent,
+            trainer,
+        }
+    }
+
+    const SAC: &str = "name = 'sac'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0003";
+    const SAC_T1: &str = "name = 'sac-table1'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0001";
+    const BC3: &str = "name = 'bc3'\nmembers = 5\ntarget_rule = 'mean'\nactor_lr = 0.0001";
+    const DDPG: &str = "name = 'ddpg'\nmembers = 1\ntarget_rule = 'first'\nactor_lr = 0.0003";
+
+    #[test]
+    fn old_rows_without_the_member_mean_fall_back_only_where_it_is_the_own_estimate() {
+        let b = run("bc3", 0, BC3, &[(200, None, 7.0, f64::NAN)]);
+        let s = run("sac", 0, SAC, &[(200, None, 7.0, f64::NAN)]);
+        assert_eq!(b.mean_bias(&b.bias[0], false), 7.0);
+        assert!(s.mean_bias(&s.bias[0], false).is_nan());
+    }
+
+    #[test]
+    fn claims_skip_untrained_rows_name_the_estimator_and_test_the_ordering() {
+        // Rows at step 100 (= learning_starts, no update yet) have absurd values that would
+        // flip every verdict; claims must read step 200 only.
+        let mut runs = Vec::new();
+        for seed in 0..3 {
+            let j = seed as f64;
+            runs.push(run(
+                "ddpg",
+                seed,
+                DDPG,
+                &[(100, Some(0), -99.0, -99.0), (200, Some(100), 50.0 + j, 50.0 + j)],
+            ));
+            runs.push(run(
+                "bc3",
+                seed,
+                BC3,
+                &[(100, None, 99.0, 99.0), (200, None, 10.0 + j, 10.0 + j)],
+            ));
+            // SAC: own (min) bias -20, member mean +30: the estimator changes the verdicts.
+            runs.push(run(
+                "sac",
+                seed,
+                SAC,
+                &[(100, None, 99.0, 99.0), (200, None, -20.0 - j, 30.0 + j)],
+            ));
+            runs.push(run("sac-table1", seed, SAC_T1, &[(200, None, -5.0 - j, 1.0 + j)]));
+        }
+        let groups = by_algo(&runs);
+        let mut md = String::new();
+        bias_claims(&mut md, &groups);
+        let line = |start: &str| -> String {
+            md.lines()
+                .find(|l| l.contains(start))
+                .unwrap_or_else(|| panic!("no line with {start} in\n{md}"))
+                .to_owned()
+        };
+        let d = line("DDPG overestimates");
+        assert!(
+            d.contains("at step 200") && d.contains("mean of all critics: bias 51.0"),
+            "{d}"
+        );
+        assert!(d.contains("**agrees**"), "{d}");
+        // SAC: under the member mean it OVERestimates (disagrees); its own min underestimates.
+        let s = line("\"SAC underestimates\" (sac,");
+        assert!(
+            s.contains("mean of all critics: bias 31.0")
+                && s.contains("→ **disagrees**; beside it, own estimate (target rule): bias -21.0"),
+            "{s}"
+        );
+        assert!(s.ends_with("→ **agrees**;"), "{s}");
+        // |bias|: BC3 11 vs SAC's member mean 31 (BC3 closer) and own 21 (closer too).
+        let c = line("closer to the true value than sac\" (");
+        assert!(c.contains("not controlled"), "{c}");
+        assert!(c.matches("**agrees**").count() == 2, "{c}");
+        let c = line("closer to the true value than sac-table1");
+        assert!(
+            c.contains("(|bias|; controlled: the two differ only in the critic ensemble)"),
+            "{c}"
+        );
+        // Theorem 3.2 under the member mean: bias(BC3) = 11 < bias(SAC) = 31 → disagrees;
+        // under SAC's own min (-21) → agrees.
+        let t = line("bias(BC3) >= bias(sac)\" (");
+        assert!(
+            t.contains("difference -20.0") && t.contains("**disagrees**; beside it") && t.ends_with("**agrees**;"),
+            "{t}"
+        );
+        let t = line("bias(DDPG) >= bias(BC3)");
+        assert!(
+            t.contains("difference 40.0") && t.matches("**agrees**").count() == 2,
+            "{t}"
+        );
+    }
+
+    #[test]
+    fn a_controlled_pair_differs_only_in_the_ensemble() {
+        let b = run("bc3", 0, BC3, &[]);
+        let t1 = run("sac-table1", 1, SAC_T1, &[]);
+        let s = run("sac", 1, SAC, &[]);
+        assert!(controlled(&[&b], &[&t1]));
+        assert!(!controlled(&[&b], &[&s]));
+    }
+
+    #[test]
     fn welch_interval_of_a_difference() {
-        // Equal variances and sizes: df = 2n - 2 = 4, t = 2.776, se = sqrt(2 * s^2 / n).
+        // Equal variances and sizes: df = 2n - 2 = 4, t = 2.7764451 (scipy), se = sqrt(2 s^2 / n).
         let (d, h) = diff_ci(&[1.0, 2.0, 3.0], &[0.0, 1.0, 2.0]).unwrap();
         assert!((d - 1.0).abs() < 1e-12);
-        assert!((h - 2.776 * (2.0f64 / 3.0).sqrt()).abs() < 1e-9, "{h}");
+        assert!((h - 2.776_445_105_197_793 * (2.0f64 / 3.0).sqrt()).abs() < 1e-6, "{h}");
         assert!(diff_ci(&[1.0], &[2.0, 3.0]).is_none());
     }
 }

@@ -21,6 +21,38 @@ pub struct RunResults {
     pub eval: Vec<(u64, f64)>,
     /// Rows of `bias.csv` (empty when the run measured no bias).
     pub bias: Vec<BiasRow>,
+    /// `trainer.learning_starts`: the first gradient update comes after this env step.
+    pub learning_starts: u64,
+    /// The `[agent]` table of its config (to tell which comparisons are controlled).
+    pub agent: toml::Table,
+    /// The `[trainer]` table of its config.
+    pub trainer: toml::Table,
+}
+
+impl RunResults {
+    /// Whether `row` was measured after the agent's first gradient update (a row before it
+    /// measures a randomly initialised critic, and no claim may use it). Rows that do not
+    /// record the update count are judged by `learning_starts`.
+    pub fn trained(&self, row: &BiasRow) -> bool {
+        row.updates.map_or(row.step > self.learning_starts, |u| u > 0)
+    }
+
+    /// The agent's bias of the plain mean over all critics (`mean_bias`, or `soft` against the
+    /// soft return). Rows written before bc3 measured it have NaN there; for an agent whose own
+    /// estimate IS the member mean (one critic, or the mean rule) the own bias is used instead.
+    pub fn mean_bias(&self, row: &BiasRow, soft: bool) -> f64 {
+        let v = if soft { row.mean_soft_bias } else { row.mean_bias };
+        if v.is_finite() {
+            return v;
+        }
+        let members = self.agent.get("members").and_then(|v| v.as_integer());
+        let rule = self.agent.get("target_rule").and_then(|v| v.as_str());
+        if members == Some(1) || rule == Some("mean") {
+            if soft { row.soft_bias } else { row.bias }
+        } else {
+            f64::NAN
+        }
+    }
 }
 
 use crate::run_dir::RunDir;
@@ -90,12 +122,20 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
     } else {
         Vec::new()
     };
+    let table = |name: &str| config.get(name).and_then(|v| v.as_table()).cloned().unwrap_or_default();
+    let learning_starts = get(&["trainer", "learning_starts"])
+        .and_then(|v| v.as_integer())
+        .and_then(|v| u64::try_from(v).ok())
+        .unwrap_or(0);
     Ok(RunResults {
         algo,
         env,
         seed,
         eval,
         bias,
+        learning_starts,
+        agent: table("agent"),
+        trainer: table("trainer"),
     })
 }
 
@@ -207,7 +247,7 @@ mod tests {
         // [1, 2, 3]: mean 2, s = 1, t_{0.975, 2} = 4.303: half-width 4.303 / sqrt(3).
         let m = mean_ci95_over_seeds(&[vec![(10, 1.0)], vec![(10, 3.0)]]);
         assert_eq!(m.len(), 1);
-        assert!((m[0].2 - 12.706 * 1.0).abs() < 1e-9, "{m:?}");
+        assert!((m[0].2 - 12.706_204_736_174_694).abs() < 1e-6, "{m:?}");
     }
 
     #[test]

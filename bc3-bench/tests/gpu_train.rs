@@ -9,6 +9,7 @@
 
 use std::process::Command;
 
+#[path = "integration/common.rs"]
 mod common;
 use common::root;
 

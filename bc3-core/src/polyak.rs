@@ -107,11 +107,22 @@ mod tests {
             let source = CriticEnsembleConfig::new(2, 3, 1)
                 .with_hidden(vec![4])
                 .init(&mut rng(), &device);
+            // A target initialised from another seed: were source and target equal, a swapped
+            // tau / (1 - tau) would give the same numbers and pass unnoticed.
             let other = CriticEnsembleConfig::new(2, 3, 1)
                 .with_hidden(vec![4])
-                .init(&mut rng(), &device)
+                .init(
+                    &mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1),
+                    &device,
+                )
                 .valid();
             let (s, t) = (flat(&source), flat(&other));
+            let differ = s.iter().zip(&t).filter(|(s, t)| s != t).count();
+            assert!(
+                differ > s.len() / 2,
+                "source and target must differ ({differ} of {})",
+                s.len()
+            );
             let updated = flat(&soft_update(other, &source, 0.25));
             assert_eq!(updated.len(), s.len());
             for ((u, s), t) in updated.iter().zip(&s).zip(&t) {

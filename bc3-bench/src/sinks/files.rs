@@ -205,21 +205,87 @@ impl EventSink for FileSink {
 }
 
 /// Appends serde `rows` to the CSV file `dir/name` (header only when the file is new) and
-/// flushes them to disk.
+/// flushes them to disk. A file begun by an older bc3 with other columns keeps its header: the
+/// rows are written in its columns (new ones dropped, missing ones empty), so the file stays one
+/// table and append-only, and a resumed run's length marks stay valid.
 fn append_rows<T: Serialize>(dir: &Path, name: &str, rows: impl IntoIterator<Item = T>) -> std::io::Result<()> {
     let path = dir.join(name);
     let fresh = !path.exists() || fs::metadata(&path)?.len() == 0;
+    let existing = if fresh {
+        None
+    } else {
+        let mut reader = csv::Reader::from_path(&path).map_err(std::io::Error::other)?;
+        Some(reader.headers().map_err(std::io::Error::other)?.clone())
+    };
     let file = OpenOptions::new().create(true).append(true).open(&path)?;
     let mut w = csv::WriterBuilder::new().has_headers(fresh).from_writer(file);
     for row in rows {
-        w.serialize(row).map_err(std::io::Error::other)?;
+        match &existing {
+            None => w.serialize(row).map_err(std::io::Error::other)?,
+            Some(header) => w
+                .write_record(&in_columns(&row, header)?)
+                .map_err(std::io::Error::other)?,
+        }
     }
     w.flush()?;
     w.get_ref().sync_data()
+}
+
+/// `row`'s fields in the columns of `header` (by name; empty where `row` has no such field).
+fn in_columns<T: Serialize>(row: &T, header: &csv::StringRecord) -> std::io::Result<csv::StringRecord> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.serialize(row).map_err(std::io::Error::other)?;
+    let bytes = w.into_inner().map_err(|e| std::io::Error::other(e.to_string()))?;
+    let mut r = csv::Reader::from_reader(bytes.as_slice());
+    let names = r.headers().map_err(std::io::Error::other)?.clone();
+    let values = r
+        .records()
+        .next()
+        .transpose()
+        .map_err(std::io::Error::other)?
+        .unwrap_or_default();
+    if names == *header {
+        return Ok(values);
+    }
+    Ok(header
+        .iter()
+        .map(|col| {
+            names
+                .iter()
+                .position(|n| n == col)
+                .and_then(|i| values.get(i))
+                .unwrap_or("")
+        })
+        .collect())
 }
 
 /// Appends one measurement to `dir/bias.csv` and its pairs to `dir/bias-pairs.csv`, durably.
 pub fn append_bias(dir: &Path, r: &BiasReport) -> std::io::Result<()> {
     append_rows(dir, RunDir::BIAS, [r])?;
     append_rows(dir, RunDir::BIAS_PAIRS, &r.per_pair)
+}
+
+#[cfg(test)]
+mod column_tests {
+    use super::*;
+
+    #[derive(Serialize)]
+    struct New {
+        a: u32,
+        b: f64,
+        c: &'static str,
+    }
+
+    #[test]
+    fn rows_follow_an_older_files_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("t.csv"), "c,a,gone\nx,1,9\n").unwrap();
+        append_rows(dir.path(), "t.csv", [New { a: 2, b: 0.5, c: "y" }]).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("t.csv")).unwrap();
+        assert_eq!(text, "c,a,gone\nx,1,9\ny,2,\n");
+        // A new file gets this version's header.
+        append_rows(dir.path(), "u.csv", [New { a: 3, b: 1.5, c: "z" }]).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("u.csv")).unwrap();
+        assert_eq!(text, "a,b,c\n3,1.5,z\n");
+    }
 }

@@ -39,8 +39,8 @@ impl EventSink for ProgressSink {
             Event::Bias { step, report } => {
                 self.bar.set_position(*step);
                 self.bar.println(format!(
-                    "step {step}: critic estimate {:.2}, true value {:.2}, bias {:+.2} ({:.0} s)",
-                    report.estimate, report.true_value, report.bias, report.seconds
+                    "step {step}: critic estimate {:.2} (mean of critics {:.2}), true value {:.2}, bias {:+.2} ({:.0} s)",
+                    report.estimate, report.mean_estimate, report.true_value, report.bias, report.seconds
                 ));
             }
             Event::Throughput { .. } | Event::Rollout { .. } => {}

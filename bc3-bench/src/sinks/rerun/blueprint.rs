@@ -30,9 +30,18 @@ pub(super) fn blueprint() -> Blueprint {
         series("env steps per second", &["train/steps_per_s"]),
         series(
             "bias: estimate vs Monte-Carlo value",
-            &["bias/estimate", "bias/true_value", "bias/soft_true_value"],
+            &[
+                "bias/estimate",
+                "bias/mean_estimate",
+                "bias/true_value",
+                "bias/soft_true_value",
+            ],
         ),
-        series("bias: estimate - true value", &["bias/bias", "bias/soft_bias"]),
+        series(
+            "bias: estimate - true value",
+            &["bias/bias", "bias/mean_bias", "bias/soft_bias"],
+        ),
+        series("bias: std of Q across critics", &["bias/member_std"]),
         series("normalised bias", &["bias/normalized_bias"]),
     ]))
     .with_time_panel(

@@ -118,6 +118,9 @@ impl RerunSink {
                 self.scalar("bias/normalized_bias", report.normalized_bias_mean)?;
                 self.scalar("bias/soft_true_value", report.soft_true_value)?;
                 self.scalar("bias/soft_bias", report.soft_bias)?;
+                self.scalar("bias/mean_estimate", report.mean_estimate)?;
+                self.scalar("bias/mean_bias", report.mean_bias)?;
+                self.scalar("bias/member_std", report.member_std)?;
             }
             Event::Rollout { step, rollout } => self.rollout(*step, rollout)?,
             _ => {}

@@ -10,8 +10,7 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 
-mod common;
-use common::{bc3_bench, scratch};
+use crate::common::{bc3_bench, scratch};
 
 const STEPS: &str = "2400";
 

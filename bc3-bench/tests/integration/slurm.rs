@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-mod common;
-use common::{bc3_bench, scratch};
+use crate::common::{bc3_bench, scratch};
 
 /// Whether a SLURM controller answers; panics instead of skipping when BC3_REQUIRE_SLURM=1.
 fn slurm_available() -> bool {

@@ -9,8 +9,7 @@ use bc3_agents::{AgentBuilder, Checkpoint, RunConfig};
 use bc3_envs::{EnvOptions, make};
 use rand::{Rng, SeedableRng};
 
-mod common;
-use common::{bc3_bench, root};
+use crate::common::{bc3_bench, root};
 
 /// bc3's deterministic actions of the run's checkpoint for `n` random observations.
 fn reference(run_dir: &Path, n: usize) -> serde_json::Value {
@@ -35,7 +34,7 @@ fn reference(run_dir: &Path, n: usize) -> serde_json::Value {
 
 #[test]
 fn exported_policies_run_in_numpy_to_bc3s_actions() {
-    let Some(venv) = common::bootstrap_venv("numpy, safetensors") else {
+    let Some(venv) = crate::common::bootstrap_venv("numpy, safetensors") else {
         return;
     };
     let python = venv.join("python");

@@ -3,8 +3,8 @@
 //! and the measurement running inside training for a real agent.
 
 use bc3_agents::{
-    AgentBuilder, AgentConfig, BatchPolicy, BiasConfig, BiasTask, Event, MemorySink, Trainer, TrainerConfig,
-    measure_bias,
+    AgentBuilder, AgentConfig, BatchPolicy, BiasConfig, BiasTask, CriticEstimates, Event, MemorySink, Trainer,
+    TrainerConfig, measure_bias,
 };
 use bc3_core::{BoxSpace, Env, EnvError, ReplayBuffer, SimState, Step, Transition, device_by_name};
 use bc3_envs::{EnvOptions, make};
@@ -179,13 +179,15 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
     };
     let alpha = 0.3;
     // The "critic" reports the analytic value plus 1: the bias must come out as +1.
-    let estimate = |obs: &[f32], act: &[f32], n: usize| -> Vec<f64> {
-        (0..n)
-            .map(|j| {
-                let t = (obs[j] * H as f32).round() as u32;
-                1.0 + f64::from(act[j]) + geometric(H - t - 1) + 1.0
-            })
-            .collect()
+    let estimate = |obs: &[f32], act: &[f32], n: usize| -> CriticEstimates {
+        CriticEstimates::single(
+            (0..n)
+                .map(|j| {
+                    let t = (obs[j] * H as f32).round() as u32;
+                    1.0 + f64::from(act[j]) + geometric(H - t - 1) + 1.0
+                })
+                .collect(),
+        )
     };
     let r = measure_bias(&BiasTask {
         buffer: &buffer,
@@ -196,6 +198,7 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
         alpha,
         config: &config,
         step: 0,
+        updates: None,
         seed: 9,
     })
     .unwrap();
@@ -255,6 +258,80 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
 }
 
 #[test]
+fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
+    let buffer = chain_buffer(10);
+    let config = BiasConfig {
+        pairs: 50,
+        rollouts: 4,
+        lanes: 8,
+        threads: 1,
+        max_steps: 0,
+    };
+    // Three "critics" at analytic + {0, 3, 9}: own rule = the min (+0), mean = +4, population
+    // std across members = sqrt(((0-4)^2 + (3-4)^2 + (9-4)^2) / 3) = sqrt(14).
+    let estimate = |obs: &[f32], act: &[f32], n: usize| -> CriticEstimates {
+        let truth: Vec<f64> = (0..n)
+            .map(|j| {
+                let t = (obs[j] * H as f32).round() as u32;
+                1.0 + f64::from(act[j]) + 1.5 * geometric(H - t - 1)
+            })
+            .collect();
+        let members: Vec<f64> = [0.0, 3.0, 9.0]
+            .iter()
+            .flat_map(|off| truth.iter().map(move |q| q + off))
+            .collect();
+        CriticEstimates { own: truth, members }
+    };
+    let r = measure_bias(&BiasTask {
+        buffer: &buffer,
+        estimate: &estimate,
+        policy: &Constant(0.5),
+        make_env: &chain_factory,
+        gamma: GAMMA,
+        alpha: 0.0,
+        config: &config,
+        step: 7,
+        updates: Some(3),
+        seed: 2,
+    })
+    .unwrap();
+    assert_eq!((r.members, r.updates), (Some(3), Some(3)));
+    assert!(r.bias.abs() < 1e-6, "own estimate is exact: {}", r.bias);
+    assert!((r.mean_bias - 4.0).abs() < 1e-6, "member mean is +4: {}", r.mean_bias);
+    assert!((r.member_std - 14f64.sqrt()).abs() < 1e-9, "{}", r.member_std);
+    for p in &r.per_pair {
+        assert!((p.mean_estimate - p.estimate - 4.0).abs() < 1e-6);
+    }
+    // A noise-free policy's R rollouts are copies: the standard error is over the M pairs
+    // (std of the pair means / sqrt(M)), not over M x R returns (which would be sqrt(R) smaller).
+    let means: Vec<f64> = r.per_pair.iter().map(|p| p.true_mean).collect();
+    let m = means.iter().sum::<f64>() / means.len() as f64;
+    let sd = (means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / means.len() as f64).sqrt();
+    assert!(
+        (r.true_value_sem - sd / 50f64.sqrt()).abs() < 1e-12,
+        "{} vs {}",
+        r.true_value_sem,
+        sd / 50f64.sqrt()
+    );
+    assert!(r.bias_sem < 1e-6, "the own estimate's per-pair bias is 0 everywhere");
+    // A malformed estimator is refused, not measured.
+    let short = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n - 1]);
+    let err = measure_bias(&BiasTask {
+        buffer: &buffer,
+        estimate: &short,
+        policy: &Constant(0.5),
+        make_env: &chain_factory,
+        gamma: GAMMA,
+        alpha: 0.0,
+        config: &config,
+        step: 7,
+        updates: None,
+        seed: 2,
+    });
+    assert!(err.is_err());
+}
+
+#[test]
 fn a_deterministic_policy_gives_the_exact_value() {
     let buffer = chain_buffer(10);
     let config = BiasConfig {
@@ -264,7 +341,7 @@ fn a_deterministic_policy_gives_the_exact_value() {
         threads: 1,
         max_steps: 0,
     };
-    let zero = |_: &[f32], _: &[f32], n: usize| vec![0.0; n];
+    let zero = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n]);
     let r = measure_bias(&BiasTask {
         buffer: &buffer,
         estimate: &zero,
@@ -274,6 +351,7 @@ fn a_deterministic_policy_gives_the_exact_value() {
         alpha: 0.0,
         config: &config,
         step: 0,
+        updates: None,
         seed: 1,
     })
     .unwrap();
@@ -302,7 +380,7 @@ fn a_deterministic_policy_gives_the_exact_value() {
 #[test]
 fn results_do_not_depend_on_lanes_or_threads() {
     let buffer = chain_buffer(10);
-    let zero = |_: &[f32], _: &[f32], n: usize| vec![0.0; n];
+    let zero = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n]);
     let run = |lanes, threads| {
         let config = BiasConfig {
             pairs: 60,
@@ -320,6 +398,7 @@ fn results_do_not_depend_on_lanes_or_threads() {
             alpha: 0.1,
             config: &config,
             step: 0,
+            updates: None,
             seed: 3,
         })
         .unwrap()
@@ -332,7 +411,7 @@ fn results_do_not_depend_on_lanes_or_threads() {
 
 /// The message `measure_bias` refuses `buffer` under `config` with.
 fn refusal(buffer: &ReplayBuffer, config: &BiasConfig) -> String {
-    let zero = |_: &[f32], _: &[f32], n: usize| vec![0.0; n];
+    let zero = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n]);
     measure_bias(&BiasTask {
         buffer,
         estimate: &zero,
@@ -342,6 +421,7 @@ fn refusal(buffer: &ReplayBuffer, config: &BiasConfig) -> String {
         alpha: 0.0,
         config,
         step: 0,
+        updates: None,
         seed: 0,
     })
     .unwrap_err()
@@ -475,6 +555,30 @@ fn training_measures_bias_every_bias_every_steps() {
             } else {
                 assert_ne!(r.soft_true_value, r.true_value);
             }
+            // Both estimators: SAC's own is the min of its 2 critics, so it lies below their
+            // mean at every pair by exactly the half-distance (= the std of two values); DDPG's
+            // one critic is its own mean with no spread.
+            assert_eq!(r.members, Some(preset.members));
+            // One update per env step after learning_starts (500).
+            assert_eq!(r.updates, Some(r.step - 500));
+            for p in &r.per_pair {
+                if preset.name == "ddpg" {
+                    assert_eq!((p.mean_estimate, p.member_std), (p.estimate, 0.0));
+                } else {
+                    assert!(
+                        p.estimate <= p.mean_estimate + 1e-9,
+                        "min above mean at pair {}",
+                        p.index
+                    );
+                    let gap = p.mean_estimate - p.estimate;
+                    assert!(
+                        (gap - p.member_std).abs() < 1e-4 * (1.0 + gap),
+                        "{gap} vs {}",
+                        p.member_std
+                    );
+                }
+            }
+            assert!((r.mean_bias - (r.mean_estimate - r.true_value)).abs() < 1e-9);
         }
     }
 }

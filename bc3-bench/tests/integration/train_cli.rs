@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-mod common;
-use common::{bc3_bench, scratch};
+use crate::common::{bc3_bench, scratch};
 
 /// `bc3-bench train CONFIG EXTRA... --out OUT`, run to completion.
 fn train(cfg: &Path, extra: &[&str], out: &Path) -> std::process::Output {

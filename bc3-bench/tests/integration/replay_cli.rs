@@ -3,8 +3,7 @@
 
 use bc3_tests::{close, load_fixture};
 
-mod common;
-use common::{bc3_bench, scratch};
+use crate::common::{bc3_bench, scratch};
 
 #[test]
 fn replay_reproduces_gymnasium_and_stops_at_termination() {

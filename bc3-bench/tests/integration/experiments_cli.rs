@@ -6,8 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
-use common::{bc3_bench, failed, ok, root, scratch};
+use crate::common::{bc3_bench, failed, ok, root, scratch};
 
 /// A two-config, two-seed sweep of the quick presets, cut to a few hundred updates.
 fn tiny_sweep(dir: &Path) -> PathBuf {
@@ -223,7 +222,7 @@ fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
 
 #[test]
 fn the_rrd_verifies_and_reads_back_equal_to_the_csv_files() {
-    let Some(venv) = common::bootstrap_venv("rerun") else {
+    let Some(venv) = crate::common::bootstrap_venv("rerun") else {
         return;
     };
     let dir = scratch("rrd");

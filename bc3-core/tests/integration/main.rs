@@ -1,0 +1,6 @@
+//! bc3-core's integration tests, one binary (one link) with a module per concern: filter with
+//! `cargo test --release --workspace --test integration MODULE::`, e.g. `actors::`.
+
+mod actors;
+mod ensemble_equivalence;
+mod rule_grammar_fuzz;
