@@ -420,7 +420,7 @@ pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
         act.extend_from_slice(buffer.action(i));
     }
     let estimates = (task.estimate)(&obs, &act, pairs.len());
-    if estimates.len() != pairs.len() || estimates.members.len() % pairs.len().max(1) != 0 {
+    if estimates.len() != pairs.len() || !estimates.members.len().is_multiple_of(pairs.len().max(1)) {
         return Err(BiasError::Config(format!(
             "the estimator returned {} own and {} member values for {} pairs",
             estimates.len(),

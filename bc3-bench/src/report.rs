@@ -245,11 +245,14 @@ fn comparison_kind(bc3: &[&RunResults], other: &[&RunResults]) -> &'static str {
     }
 }
 
+/// A claim's test: each compared group's per-seed values -> (its numbers, its verdict).
+type ClaimTest<'a> = dyn Fn(&[Vec<f64>]) -> (String, &'static str) + 'a;
+
 /// One claim's numbers under one estimator at `step`: what the line says after the claim.
 fn claim_text(
     step: u64,
     sets: &[(&str, &[&RunResults])],
-    test: &dyn Fn(&[Vec<f64>]) -> (String, &'static str),
+    test: &ClaimTest<'_>,
     estimator: Estimator,
     soft: bool,
 ) -> String {
@@ -284,21 +287,20 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
     let estimators = [Estimator::MeanOfCritics, Estimator::Own];
     for (which, soft) in [("plain return", false), ("soft return", true)] {
         let _ = writeln!(md, "- Against the {which}:");
-        let mut line =
-            |claim: String, sets: Vec<(&str, &[&RunResults])>, test: &dyn Fn(&[Vec<f64>]) -> (String, &'static str)| {
-                let slices: Vec<&[&RunResults]> = sets.iter().map(|(_, rs)| *rs).collect();
-                let text = match last_step(&slices) {
-                    Some(step) => {
-                        let parts: Vec<String> = estimators
-                            .iter()
-                            .map(|e| claim_text(step, &sets, test, *e, soft))
-                            .collect();
-                        format!("at step {step}: {}", parts.join("; beside it, "))
-                    }
-                    None => "no bias step after the first update common to these runs yet".into(),
-                };
-                let _ = writeln!(md, "  - {claim}: {text};");
+        let mut line = |claim: String, sets: Vec<(&str, &[&RunResults])>, test: &ClaimTest<'_>| {
+            let slices: Vec<&[&RunResults]> = sets.iter().map(|(_, rs)| *rs).collect();
+            let text = match last_step(&slices) {
+                Some(step) => {
+                    let parts: Vec<String> = estimators
+                        .iter()
+                        .map(|e| claim_text(step, &sets, test, *e, soft))
+                        .collect();
+                    format!("at step {step}: {}", parts.join("; beside it, "))
+                }
+                None => "no bias step after the first update common to these runs yet".into(),
             };
+            let _ = writeln!(md, "  - {claim}: {text};");
+        };
         // The paper's signed claims about single algorithms.
         if let Some(d) = ddpg {
             line("\"DDPG overestimates\" (bias > 0)".into(), vec![("ddpg", d)], &|v| {
