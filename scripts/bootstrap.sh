@@ -39,8 +39,8 @@ for arg in "$@"; do
   esac
 done
 
-# mold links bc3's binaries (burn + rerun) several times faster than GNU ld; scripts/mold-gcc
-# (the linker .cargo/config.toml names) uses it when present and cc's default linker otherwise.
+# mold links bc3's binaries (burn + rerun) several times faster than GNU ld: .cargo/config.toml
+# points gcc at /usr/libexec/mold (Debian's mold package), which gcc ignores when absent.
 if ! command -v mold >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     say "installing mold (the fast linker) with apt-get"
