@@ -44,6 +44,10 @@ case "${1:-}" in
     setsid nohup nice -n 10 "$bin" sweep "$sweep" --out "$runs" --jobs "$jobs" \
       >> "$runs/logs/$name.log" 2>&1 < /dev/null &
     echo $! > "$runs/logs/$name.pgid"
+    # setsid gives the sweep its own session, and with the kernel's autogroup scheduling a
+    # process's nice value only ranks it within its session: lower the whole group's weight, or
+    # the "niced" cells still take half the cores from a build beside them.
+    if [ -w "/proc/$!/autogroup" ]; then echo 10 > "/proc/$!/autogroup" 2>/dev/null || true; fi
     echo "experiments: $name started (process group $!, binary $bin), runs in $runs/$name, log $runs/logs/$name.log"
     ;;
   pause)

@@ -279,6 +279,7 @@ impl<'a> Trainer<'a> {
             },
             buffer: self.buffer.clone(),
             outputs: Default::default(),
+            kernel: Some(bc3_core::blas::kernel().to_owned()),
         }
     }
 

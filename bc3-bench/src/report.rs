@@ -352,7 +352,11 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
         }
         // The theorems' signed ordering: bias(DDPG) >= bias(BC3) >= bias(SAC).
         let ordering = |hi: &[f64], lo: &[f64]| -> (String, &'static str) {
-            let d = diff_ci(hi, lo).map_or_else(|| NEEDS_SEEDS.to_string(), |c| format!("{:.1} ± {:.1}", c.0, c.1));
+            let d = match diff_ci(hi, lo) {
+                _ if hi.iter().chain(lo).any(|v| v.is_nan()) => "not measured".to_string(),
+                Some(c) => format!("{:.1} ± {:.1}", c.0, c.1),
+                None => NEEDS_SEEDS.to_string(),
+            };
             (format!("difference {d} (Welch 95% CI)"), diff_verdict(hi, lo))
         };
         if let Some(d) = ddpg {
@@ -446,8 +450,83 @@ fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
     })
 }
 
-/// One experiment's section.
-fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, page_dir: &Path) -> Result<()> {
+/// One claim's verdicts (plain return) as the page states them: (claim, under the mean of all
+/// critics, under the agents' own estimates).
+type ClaimVerdicts = Vec<(String, String, String)>;
+
+/// The plain-return claims of a [`bias_claims`] text, with both verdicts of each line.
+fn parse_claims(text: &str) -> ClaimVerdicts {
+    let plain = text.split("- Against the soft return:").next().unwrap_or("");
+    plain
+        .lines()
+        .filter_map(|l| l.strip_prefix("  - "))
+        .filter_map(|l| {
+            let (claim, rest) = l.split_once(": at step ")?;
+            let verdicts: Vec<&str> = rest.split("**").skip(1).step_by(2).collect();
+            Some((
+                claim.to_owned(),
+                verdicts.first()?.to_string(),
+                verdicts.get(1)?.to_string(),
+            ))
+        })
+        .collect()
+}
+
+/// Figure 1's claims side by side across experiments on the same task (e.g. the 50k and 100k
+/// runs): what changed with the budget, claim by claim.
+fn claims_across(md: &mut String, experiments: &[(String, String, ClaimVerdicts)]) {
+    let mut by_env: BTreeMap<&str, Vec<&(String, String, ClaimVerdicts)>> = BTreeMap::new();
+    for e in experiments.iter().filter(|e| !e.2.is_empty()) {
+        by_env.entry(e.1.as_str()).or_default().push(e);
+    }
+    for (env, exps) in by_env.into_iter().filter(|(_, e)| e.len() >= 2) {
+        let _ = writeln!(
+            md,
+            "## Figure 1's claims across experiments ({env}, plain return)\n\nEach cell: the verdict under the mean of all critics / under the agents' own estimates, at each experiment's last bias step (see its section for the numbers); \"changed\" marks a claim whose verdicts differ between experiments.\n"
+        );
+        let names: Vec<&str> = exps.iter().map(|e| e.0.as_str()).collect();
+        let _ = writeln!(md, "| claim | {} | changed |", names.join(" | "));
+        let _ = writeln!(md, "|---|{}---|", "---|".repeat(names.len()));
+        let mut claims: Vec<&str> = Vec::new();
+        for e in &exps {
+            for (c, _, _) in &e.2 {
+                if !claims.contains(&c.as_str()) {
+                    claims.push(c);
+                }
+            }
+        }
+        for claim in claims {
+            let cells: Vec<String> = exps
+                .iter()
+                .map(|e| {
+                    e.2.iter()
+                        .find(|(c, _, _)| c == claim)
+                        .map_or_else(|| "not in this experiment".into(), |(_, m, o)| format!("{m} / {o}"))
+                })
+                .collect();
+            // Changed only between experiments that both judge the claim.
+            let judged: Vec<&String> = cells.iter().filter(|c| *c != "not in this experiment").collect();
+            let changed = judged.windows(2).any(|w| w[0] != w[1]);
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} |",
+                claim.replace('|', "\\|"),
+                cells.join(" | "),
+                if changed { "changed" } else { "" }
+            );
+        }
+        md.push('\n');
+    }
+}
+
+/// One experiment's section; returns its task and its Figure-1 claims' verdicts.
+fn section(
+    md: &mut String,
+    name: &str,
+    runs: &[RunResults],
+    fig_dir: &Path,
+    page_dir: &Path,
+) -> Result<(String, ClaimVerdicts)> {
     let stem = fig_dir.join(name);
     plot_runs(
         runs,
@@ -471,6 +550,7 @@ fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, pag
     }
     let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
     returns_table(md, &groups);
+    let mut claims = Vec::new();
     if runs.iter().any(|r| !r.bias.is_empty()) {
         let _ = writeln!(md, "![{name} estimated vs true value]({})\n", rel("-bias"));
         if runs.iter().any(|r| r.bias.iter().any(|b| b.alpha > 0.0)) {
@@ -478,7 +558,10 @@ fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, pag
         }
         bias_table(md, &groups);
         md.push_str("Claims of the paper's Figure 1:\n\n");
-        bias_claims(md, &groups);
+        let mut text = String::new();
+        bias_claims(&mut text, &groups);
+        claims = parse_claims(&text);
+        md.push_str(&text);
     }
     let claim = if envs.iter().any(|e| e.starts_with("Humanoid") || e.starts_with("Ant")) {
         "BC3 learns better on high-dimensional tasks"
@@ -487,7 +570,7 @@ fn section(md: &mut String, name: &str, runs: &[RunResults], fig_dir: &Path, pag
     };
     md.push_str("Claims about returns:\n\n");
     return_claims(md, &groups, claim);
-    Ok(())
+    Ok((envs.join(", "), claims))
 }
 
 /// Runs the command.
@@ -542,13 +625,16 @@ pub fn run(args: &ReportArgs) -> Result<()> {
            1M steps; none reports returns at these short\n  \
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
     );
+    let mut across = Vec::new();
     for dir in &experiments {
         let name = dir
             .file_name()
             .map_or_else(|| "experiment".into(), |n| n.to_string_lossy().into_owned());
         let runs = find_runs(std::slice::from_ref(dir))?;
-        section(&mut md, &name, &runs, &fig_dir, &page_dir)?;
+        let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir)?;
+        across.push((name, env, claims));
     }
+    claims_across(&mut md, &across);
     write_atomic(&args.out, md.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())
@@ -690,6 +776,47 @@ mod tests {
         assert!(
             t.contains("difference 40.0") && t.matches("**agrees**").count() == 2,
             "{t}"
+        );
+    }
+
+    #[test]
+    fn claims_are_compared_across_experiments() {
+        let text = "- Against the plain return:\n  - \"DDPG overestimates\" (bias > 0): at step 50: mean of all critics: bias 3 → **agrees**; beside it, own estimate (target rule): bias 3 → **agrees**;\n  - \"X\": no bias step after the first update common to these runs yet;\n- Against the soft return:\n  - \"DDPG overestimates\" (bias > 0): at step 50: m → **disagrees**; beside it, o → **disagrees**;\n";
+        let parsed = parse_claims(text);
+        assert_eq!(
+            parsed,
+            vec![(
+                "\"DDPG overestimates\" (bias > 0)".to_string(),
+                "agrees".to_string(),
+                "agrees".to_string()
+            )]
+        );
+        let mut later = parsed.clone();
+        later[0].1 = "too short to tell (the 95% CI includes 0)".into();
+        let mut md = String::new();
+        claims_across(
+            &mut md,
+            &[
+                ("a".into(), "Walker2d-v5".into(), parsed),
+                ("b".into(), "Walker2d-v5".into(), later),
+            ],
+        );
+        assert!(md.contains("| claim | a | b | changed |"), "{md}");
+        assert!(
+            md.contains("| agrees / agrees | too short to tell (the 95% CI includes 0) / agrees | changed |"),
+            "{md}"
+        );
+        // A claim only one experiment judges is not "changed"; pipes in a claim are escaped.
+        let mut md = String::new();
+        let only = vec![("\"a |b|\"".to_string(), "agrees".to_string(), "agrees".to_string())];
+        let other = vec![("x".to_string(), "agrees".to_string(), "agrees".to_string())];
+        claims_across(
+            &mut md,
+            &[("a".into(), "W".into(), only), ("b".into(), "W".into(), other)],
+        );
+        assert!(
+            md.contains("| \"a \\|b\\|\" | agrees / agrees | not in this experiment |  |"),
+            "{md}"
         );
     }
 

@@ -232,6 +232,9 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     let checkpoint_path = run_dir.checkpoint();
     let mut trainer = if args.resume.is_some() {
         let checkpoint = Checkpoint::load(&checkpoint_path)?;
+        if let Some(warning) = kernel_change(checkpoint.kernel.as_deref(), bc3_core::blas::kernel()) {
+            eprintln!("warning: {warning}");
+        }
         // Rows written after the checkpoint are written again from it: cut them first.
         if !checkpoint.outputs.is_empty() {
             truncate_to_marks(&run_dir, &checkpoint.outputs)?;
@@ -355,5 +358,30 @@ mod tests {
                 prop_assert!(msg.contains("bc3-pendulum.toml") || msg.contains("--set"), "{}", msg);
             }
         }
+    }
+}
+
+/// The warning for resuming under another matrix-product kernel than the checkpoint's, if so.
+fn kernel_change(written: Option<&str>, now: &str) -> Option<String> {
+    let written = written?;
+    (written != now).then(|| {
+        format!(
+            "this checkpoint was written with the {written} kernel and resumes on the {now} one: the run goes on \
+             correctly but is no longer bit-identical to one that never stopped (rounding differs); run \
+             scripts/bootstrap.sh, set BC3_MKL, or BC3_BLAS=gemm to match"
+        )
+    })
+}
+
+#[cfg(test)]
+mod kernel_tests {
+    #[test]
+    fn resuming_under_another_kernel_warns() {
+        assert!(super::kernel_change(Some("MKL"), "gemm crate").is_some_and(|w| w.contains("bit-identical")));
+        assert!(super::kernel_change(Some("MKL"), "MKL").is_none());
+        assert!(
+            super::kernel_change(None, "MKL").is_none(),
+            "older checkpoints record no kernel"
+        );
     }
 }

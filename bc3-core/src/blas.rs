@@ -38,6 +38,9 @@ const ROW_MAJOR: i32 = 101;
 const NO_TRANS: i32 = 111;
 const TRANS: i32 = 112;
 const THREADING_SEQUENTIAL: i32 = 1;
+const INTERFACE_LP64: i32 = 0;
+/// The ILP64 bit of MKL's interface-layer value (the GNU bit, 2, does not change integer widths).
+const INTERFACE_ILP64_BIT: i32 = 1;
 const CBWR_AUTO: i32 = 2;
 const CBWR_STRICT: i32 = 0x10000;
 
@@ -62,6 +65,17 @@ impl Mkl {
         unsafe {
             let path = path.canonicalize().unwrap_or(path);
             let lib = libloading::Library::new(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            // Pinned before any other MKL call: `cblas_sgemm` is called with i32 dimensions
+            // (LP64), and an `MKL_INTERFACE_LAYER=ILP64` in the environment would otherwise make
+            // MKL read them as i64. The function takes precedence over the variable.
+            let set_interface: libloading::Symbol<unsafe extern "C" fn(i32) -> i32> =
+                lib.get(b"MKL_Set_Interface_Layer\0").map_err(|e| e.to_string())?;
+            let layer = set_interface(INTERFACE_LP64);
+            if layer < 0 || layer & INTERFACE_ILP64_BIT != 0 {
+                return Err(format!(
+                    "MKL kept interface layer {layer}, not LP64 (is MKL_INTERFACE_LAYER set?)"
+                ));
+            }
             let set_layer: libloading::Symbol<unsafe extern "C" fn(i32) -> i32> =
                 lib.get(b"MKL_Set_Threading_Layer\0").map_err(|e| e.to_string())?;
             set_layer(THREADING_SEQUENTIAL);
@@ -200,10 +214,26 @@ pub fn missing_mkl_warning() -> Option<String> {
     ))
 }
 
-/// One line naming the matrix-product library in use, for benchmark and run headers.
+/// MKL's reproducibility mode as set at load: strict CNR with AUTO code paths, so a run gives
+/// the same bits on one CPU model whatever the alignment and thread count; on another CPU model
+/// MKL may pick other kernels (AVX2 vs AVX-512), and the bits may differ.
+pub const MKL_CBWR: &str = "CBWR AUTO + STRICT (bit-identical on one CPU model; may differ across CPU models)";
+
+/// The kernel's short name, recorded in checkpoints: a run resumed under another kernel is
+/// not bit-identical to one that never stopped.
+pub fn kernel() -> &'static str {
+    if active().is_some() { "MKL" } else { "gemm crate" }
+}
+
+/// One line naming the matrix-product library in use, for benchmark and run headers and
+/// `summary.json`.
 pub fn describe() -> String {
     match active() {
-        Some(m) => format!("MKL ({}, {})", m.version, m.path.display()),
+        Some(m) => format!(
+            "MKL ({}, {}; LP64, sequential, {MKL_CBWR})",
+            m.version,
+            m.path.display()
+        ),
         None => "gemm crate (pure Rust; MKL not found or BC3_BLAS=gemm)".to_owned(),
     }
 }
@@ -292,5 +322,37 @@ mod tests {
         }
         assert!(without_mkl(|| active().is_none()));
         assert!(active().is_some(), "without_mkl restores MKL afterwards");
+        assert_eq!(kernel(), "MKL");
+    }
+
+    #[test]
+    fn an_ilp64_environment_cannot_break_the_lp64_calls() {
+        if mkl().is_none() {
+            assert!(
+                std::env::var("BC3_REQUIRE_MKL").is_err(),
+                "BC3_REQUIRE_MKL is set but MKL did not load"
+            );
+            eprintln!("MKL not present: skipped");
+            return;
+        }
+        // The product test again, in a child process whose environment asks MKL for ILP64 (the
+        // layer is latched at MKL's first call, so it needs a fresh process). Without the pin
+        // MKL reads the i32 dimensions as i64 and the products come out wrong or crash.
+        let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
+            .args([
+                "--exact",
+                "blas::tests::mkl_products_match_an_f64_reference_on_every_layout",
+                "--test-threads=1",
+            ])
+            .env("MKL_INTERFACE_LAYER", "ILP64")
+            .env("BC3_REQUIRE_MKL", "1")
+            .output()
+            .expect("running the test binary");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && stdout.contains("1 passed"),
+            "under MKL_INTERFACE_LAYER=ILP64: {stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }

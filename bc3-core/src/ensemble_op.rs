@@ -197,16 +197,16 @@ fn flex_batched_matmul(
         mkl: crate::blas::active(),
     };
     // Coarse-grained threads: the batch's `batch * m` output rows are cut into one contiguous
-    // range per thread of the current rayon pool, each range run as sequential products. The
-    // cut depends only on the shape and the thread count, so a given thread count always
-    // gives the same bits.
+    // range per thread of the current rayon pool, each range run as sequential products, cut
+    // only at rows aligned within their member's product (see [`row_ranges`]), so that every
+    // output row is computed by the same kernel path at any thread count.
     let rows = batch * m;
     let threads = rayon::current_num_threads().min(rows);
     if threads > 1 && batch * m * n * k >= PARALLEL_MIN_MACS {
-        let per = rows.div_ceil(threads);
-        (0..threads).into_par_iter().for_each(|t| {
+        let ranges = row_ranges(rows, m, n, threads);
+        ranges.into_par_iter().for_each(|(from, to)| {
             // SAFETY: the ranges are disjoint, so no two threads write the same output rows.
-            unsafe { operands.rows(t * per, ((t + 1) * per).min(rows)) }
+            unsafe { operands.rows(from, to) }
         });
     } else {
         // SAFETY: as above, one range covering every row.
@@ -219,6 +219,42 @@ fn flex_batched_matmul(
         Shape::new([batch, m, n]),
     )))
 }
+
+/// Rows of a member's product between two thread cuts: a multiple of every BLAS row tile
+/// (MKL's and the gemm crate's are at most 48 rows; vector lanes 8-16), so a row sits at the same
+/// position within its tile whichever range it falls in.
+const ROW_ALIGN: usize = 64;
+
+/// `threads` contiguous ranges `[from, to)` covering `rows` = `batch * m` output rows (of `n`
+/// columns), about equal, each cut at a member boundary or at a multiple of [`ROW_ALIGN`] rows
+/// into a member's product. Unaligned cuts left pieces (down to a single row) that the gemm
+/// crate computes with another kernel (its matrix-vector path, or a remainder loop without
+/// FMA), so the bits depended on `--threads`; a test checks every preset's layer shapes at 1-8
+/// threads. Narrow products (`n` < [`MIN_COLS_TO_SPLIT`], the critics' output layer) are cut at
+/// member boundaries only: the gemm crate's matrix-vector kernel depends on the row count too,
+/// and their rows are cheap.
+fn row_ranges(rows: usize, m: usize, n: usize, threads: usize) -> Vec<(usize, usize)> {
+    let align = if n >= MIN_COLS_TO_SPLIT { ROW_ALIGN } else { m.max(1) };
+    let per = rows.div_ceil(threads.max(1));
+    let mut cuts = vec![0];
+    for t in 1..threads {
+        let p = (t * per).min(rows);
+        let (member, r) = (p / m, p % m);
+        let aligned = ((r + align / 2) / align) * align;
+        let cut = if aligned >= m {
+            (member + 1) * m
+        } else {
+            member * m + aligned
+        };
+        let last = *cuts.last().unwrap_or(&0);
+        cuts.push(cut.clamp(last, rows));
+    }
+    cuts.push(rows);
+    cuts.windows(2).filter(|w| w[1] > w[0]).map(|w| (w[0], w[1])).collect()
+}
+
+/// Products with fewer columns than this are split across threads at member boundaries only.
+const MIN_COLS_TO_SPLIT: usize = 16;
 
 /// Products below this many multiply-adds run on the calling thread (acting, tiny layers).
 const PARALLEL_MIN_MACS: usize = 1 << 18;
@@ -292,5 +328,50 @@ impl Operands {
             }
             r += count;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thread_cuts_are_member_aligned_and_cover_every_row_once() {
+        for (batch, m, threads) in [
+            (5, 23, 8),
+            (5, 256, 6),
+            (1, 1280, 7),
+            (2, 14, 3),
+            (1, 10, 8),
+            (5, 1280, 2),
+        ] {
+            let rows = batch * m;
+            let ranges = row_ranges(rows, m, 256, threads);
+            assert!(ranges.len() <= threads);
+            assert_eq!(ranges.first().map(|r| r.0), Some(0));
+            assert_eq!(ranges.last().map(|r| r.1), Some(rows));
+            for w in ranges.windows(2) {
+                assert_eq!(w[0].1, w[1].0, "contiguous");
+            }
+            for &(from, _) in &ranges {
+                assert!(
+                    from % m == 0 || (from % m) % ROW_ALIGN == 0,
+                    "{batch}x{m} at {threads}: cut at {from}"
+                );
+            }
+        }
+        // Walker2d BC3's first-layer weight gradient (5 members x 23 rows) at 8 threads: cuts only
+        // at member boundaries, never a 1-row piece.
+        assert!(
+            row_ranges(115, 23, 256, 8)
+                .iter()
+                .all(|&(a, b)| a % 23 == 0 && b % 23 == 0)
+        );
+        // The output layer (1 column): whole members only.
+        assert!(
+            row_ranges(6400, 1280, 1, 8)
+                .iter()
+                .all(|&(a, b)| a % 1280 == 0 && b % 1280 == 0)
+        );
     }
 }

@@ -14,6 +14,13 @@ use rayon::prelude::*;
 
 use crate::flex_storage::FlexF32;
 
+#[cfg(test)]
+thread_local! {
+    /// Tensor steps this thread took on the fused path (tests prove the module-level optimiser
+    /// reaches it, rather than falling back to burn's Adam unnoticed: the bits are the same).
+    static FUSED_STEPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
 /// Elements below which a tensor is updated on the calling thread (splitting costs more).
 const PARALLEL_MIN: usize = 1 << 15;
 
@@ -158,6 +165,8 @@ impl FusedAdam {
             adam_chunk(k, first, p, g, ms, vs);
         }
         let state = AdamState::new(AdaptiveMomentumState::new(time, m.into_tensor(), v.into_tensor()));
+        #[cfg(test)]
+        FUSED_STEPS.with(|c| c.set(c.get() + 1));
         Ok((param.into_tensor(), state))
     }
 }
@@ -265,6 +274,21 @@ mod tests {
         assert!(adam.fused(1e-3, p, g, Some(state)).is_ok(), "second step fused too");
         let (p, g) = make("ndarray");
         assert!(adam.fused(1e-3, p, g, None).is_err(), "ndarray goes to burn's Adam");
+    }
+
+    #[test]
+    fn module_level_steps_take_the_fused_path() {
+        // Through `ModuleOptimizer` on an autodiff Flex module, as the critics and actors step:
+        // each of the 2 parameter tensors fused at each of 4 steps. A silent fallback to burn's
+        // Adam (same bits, ~25% of a SAC run slower) gives 0 here.
+        let device = device_by_name("flex").unwrap();
+        let before = FUSED_STEPS.with(|c| c.get());
+        run(FusedAdam::new(1e-8).init(), &device, 4, false);
+        assert_eq!(FUSED_STEPS.with(|c| c.get()) - before, 8);
+        // burn's Adam never counts.
+        let before = FUSED_STEPS.with(|c| c.get());
+        run(AdamConfig::new().with_epsilon(1e-8).init(), &device, 2, false);
+        assert_eq!(FUSED_STEPS.with(|c| c.get()), before);
     }
 
     #[test]

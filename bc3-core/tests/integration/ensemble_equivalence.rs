@@ -357,11 +357,14 @@ fn mlp_through_the_fused_layer_matches_burn_linear() {
 /// burn's matmul + add, and one thread count always gives the same bits.
 #[test]
 fn threaded_fused_affine_is_correct_and_deterministic_per_thread_count() {
-    threaded_case("");
-    bc3_core::blas::without_mkl(|| threaded_case(" (gemm crate)"));
+    threaded_case(false);
+    threaded_case(true);
 }
 
-fn threaded_case(kernel: &str) {
+/// With `gemm`, the gemm crate instead of MKL: chosen inside the pool, since the choice is per
+/// thread and the pool's workers do the products.
+fn threaded_case(gemm: bool) {
+    let kernel = if gemm { " (gemm crate)" } else { "" };
     let device = bc3_core::device_by_name("flex").unwrap();
     let (k, n, d_in, d_out) = (3, 130, 64, 48);
     for shared in [false, true] {
@@ -373,7 +376,16 @@ fn threaded_case(kernel: &str) {
         let mut by_threads = Vec::new();
         for threads in [1, 2, 3] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-            let run = || pool.install(|| vec3(bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone())));
+            let product = || vec3(bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone()));
+            let run = || {
+                pool.install(|| {
+                    if gemm {
+                        bc3_core::blas::without_mkl(product)
+                    } else {
+                        product()
+                    }
+                })
+            };
             let got = run();
             let what = format!("{threads} threads, shared batch {shared}{kernel}");
             assert_close(&got, &want, &what);

@@ -4,3 +4,4 @@
 mod actors;
 mod ensemble_equivalence;
 mod rule_grammar_fuzz;
+mod thread_invariance;
