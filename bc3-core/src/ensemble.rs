@@ -6,7 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::activation::Activation;
-use crate::ensemble_op::ensemble_affine;
+use crate::ensemble_op::ensemble_affine_then;
 use crate::take_weights::TakeWeights;
 
 /// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.
@@ -56,13 +56,19 @@ impl EnsembleLinear {
 
     /// Member k on `x[k]`: `[K, N, in] -> [K, N, out]`, one batched matmul.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        ensemble_affine(x, self.weight.val(), self.bias.val())
+        self.forward_then(x, None)
     }
 
     /// Every member on the same `x`: `[N, in] -> [K, N, out]`. The input is broadcast as
     /// `[1, N, in]` against the `[K, in, out]` weights, so it is never copied K times.
     pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
-        ensemble_affine(x.unsqueeze::<3>(), self.weight.val(), self.bias.val())
+        self.forward_then(x.unsqueeze::<3>(), None)
+    }
+
+    /// `act(x[k] @ weight[k] + bias[k])`, `x` `[K or 1, N, in] -> [K, N, out]`: a hidden layer
+    /// with its nonlinearity (ReLU fused into the product on the CPU backends).
+    pub fn forward_then(&self, x: Tensor<3>, act: Option<Activation>) -> Tensor<3> {
+        ensemble_affine_then(x, self.weight.val(), self.bias.val(), act)
     }
 }
 
@@ -198,10 +204,16 @@ impl CriticEnsemble {
         self.layers[0].members()
     }
 
-    /// Runs the layers after the first on `[K, N, h]`, returning `[K, N]`.
-    fn tail(&self, mut h: Tensor<3>) -> Tensor<2> {
-        for layer in &self.layers[1..] {
-            h = layer.forward(self.activation.apply(h));
+    /// The nonlinearity after layer `i`: the hidden one, none after the head.
+    fn act_after(&self, i: usize) -> Option<Activation> {
+        (i + 1 < self.layers.len()).then_some(self.activation)
+    }
+
+    /// Every layer on `x` `[K or 1, N, obs + act]` (1: one batch shared by all members),
+    /// returning `[K, N]`.
+    fn layers_on(&self, mut h: Tensor<3>) -> Tensor<2> {
+        for (i, layer) in self.layers.iter().enumerate() {
+            h = layer.forward_then(h, self.act_after(i));
         }
         h.squeeze_dim::<2>(2)
     }
@@ -209,14 +221,13 @@ impl CriticEnsemble {
     /// (a) Per-member batches: member k evaluates `(obs[k], act[k])`.
     /// obs `[K, N, obs_dim]`, act `[K, N, act_dim]` -> `[K, N]`.
     pub fn forward(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<2> {
-        self.tail(self.layers[0].forward(cat_features(obs, act)))
+        self.layers_on(cat_features(obs, act))
     }
 
     /// (b) One shared batch for all members.
     /// obs `[N, obs_dim]`, act `[N, act_dim]` -> `[K, N]`.
     pub fn forward_shared(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
-        let x = Tensor::cat(vec![obs, act], 1);
-        self.tail(self.layers[0].forward_shared(x))
+        self.layers_on(Tensor::cat(vec![obs, act], 1).unsqueeze::<3>())
     }
 
     /// (c) All K members on all K*N samples of K per-member batches (BC3's target: every target
@@ -226,7 +237,7 @@ impl CriticEnsemble {
         let [b, n, _] = obs.dims();
         let x = cat_features(obs, act);
         let d = x.dims()[2];
-        let q = self.tail(self.layers[0].forward_shared(x.reshape([b * n, d])));
+        let q = self.layers_on(x.reshape([1, b * n, d]));
         q.reshape([self.members(), b, n])
     }
 }

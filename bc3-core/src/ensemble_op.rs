@@ -19,11 +19,13 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::ops::FloatTensorOps;
+use burn::backend::ops::{ActivationOps, FloatTensorOps};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, NdArray, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
 use rayon::prelude::*;
+
+use crate::activation::Activation;
 
 /// Backends that run the ensemble's affine layers as one fused operation.
 #[backend_extension(NdArray, Flex, Autodiff)]
@@ -32,6 +34,13 @@ pub trait EnsembleOps: Backend {
     /// member its own batch) or 1 (one batch shared by all members, never copied K times).
     fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
         Self::float_add(Self::float_matmul(x, w), b)
+    }
+
+    /// `relu(x @ w + b)` with the shapes of [`EnsembleOps::ensemble_affine`]: a hidden layer
+    /// and its ReLU as one operation (Flex applies the ReLU to each output row range right
+    /// after its product, while it is in cache, instead of a separate pass and buffer).
+    fn ensemble_affine_relu(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::relu(Self::ensemble_affine(x, w, b))
     }
 
     /// Batched matmul `[Ba, M, K] @ [Bb, K, N] -> [max(Ba, Bb), M, N]` (a batch of 1 broadcasts),
@@ -45,73 +54,121 @@ impl EnsembleOps for NdArray {}
 
 impl EnsembleOps for Flex {
     fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
-        match flex_batched_matmul(&x, &w, Some(&b)) {
+        match flex_batched_matmul(&x, &w, Some(&b), Epilogue::None) {
             Some(out) => out,
             None => Self::float_add(Self::float_matmul(x, w), b),
         }
     }
 
+    fn ensemble_affine_relu(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        match flex_batched_matmul(&x, &w, Some(&b), Epilogue::Relu) {
+            Some(out) => out,
+            None => Self::relu(Self::float_add(Self::float_matmul(x, w), b)),
+        }
+    }
+
     fn ensemble_matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
-        flex_batched_matmul(&lhs, &rhs, None).unwrap_or_else(|| Self::float_matmul(lhs, rhs))
+        flex_batched_matmul(&lhs, &rhs, None, Epilogue::None).unwrap_or_else(|| Self::float_matmul(lhs, rhs))
     }
 }
 
-/// One autodiff node for the affine layer: the gradients of x, w and b from one output gradient.
+/// One autodiff node for the affine layer, with or without its ReLU: the gradients of x, w
+/// and b from one output gradient. After a fused ReLU the output gradient is first masked where
+/// the output is not positive (burn's own `relu_backward`, so the bits equal those of ReLU as a
+/// node of its own).
 #[derive(Debug)]
-struct EnsembleAffineBackward;
+struct EnsembleAffineBackward<B: Backend> {
+    _backend: core::marker::PhantomData<B>,
+}
 
-impl<B: Backend + EnsembleOps> Backward<B, 3> for EnsembleAffineBackward {
-    /// Checkpointed x (needed for dw), checkpointed w (needed for dx), and x's batch size.
-    type State = (Option<NodeId>, Option<NodeId>, usize);
+/// Checkpointed x (needed for dw), checkpointed w (needed for dx), and x's batch size.
+type AffineState = (Option<NodeId>, Option<NodeId>, usize);
+
+impl<B: Backend + EnsembleOps> Backward<B, 3> for EnsembleAffineBackward<B> {
+    /// The affine state, and the layer's output `[K, N, out]` where a ReLU was fused in.
+    type State = (AffineState, Option<FloatTensor<B>>);
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
-        let [node_x, node_w, node_b] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node); // [K, N, out]
-        let (x_state, w_state, x_batch) = ops.state;
-        let members = grad.shape()[0];
-        if let Some(node) = node_b {
-            grads.register::<B>(node.id, B::float_sum_dim(grad.clone(), 1));
+        let (state, relu_output) = ops.state;
+        let mut grad = grads.consume::<B>(&ops.node); // [K, N, out]
+        if let Some(output) = relu_output {
+            grad = B::relu_backward(output, grad);
         }
-        if let Some(node) = node_w {
-            let x: FloatTensor<B> = checkpointer.retrieve_node_output(x_state.expect("x is checkpointed for dw"));
-            // [Bx, in, N] @ [K, N, out]: a shared batch broadcasts over the members.
-            let dw = B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone());
-            grads.register::<B>(node.id, dw);
+        affine_backward::<B>(grad, ops.parents.map(|p| p.map(|n| n.id)), state, grads, checkpointer);
+    }
+}
+
+/// Registers the gradients of x, w and b of `y = x @ w + b` from `grad` = dL/dy `[K, N, out]`.
+fn affine_backward<B: Backend + EnsembleOps>(
+    grad: FloatTensor<B>,
+    [node_x, node_w, node_b]: [Option<NodeId>; 3],
+    (x_state, w_state, x_batch): AffineState,
+    grads: &mut Gradients,
+    checkpointer: &mut Checkpointer,
+) {
+    let members = grad.shape()[0];
+    if let Some(node) = node_b {
+        grads.register::<B>(node, B::float_sum_dim(grad.clone(), 1));
+    }
+    if let Some(node) = node_w {
+        let x: FloatTensor<B> = checkpointer.retrieve_node_output(x_state.expect("x is checkpointed for dw"));
+        // [Bx, in, N] @ [K, N, out]: a shared batch broadcasts over the members.
+        let dw = B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone());
+        grads.register::<B>(node, dw);
+    }
+    if let Some(node) = node_x {
+        let w: FloatTensor<B> = checkpointer.retrieve_node_output(w_state.expect("w is checkpointed for dx"));
+        let mut dx = B::ensemble_matmul(grad, B::float_swap_dims(w, 1, 2)); // [K, N, in]
+        if x_batch == 1 && members > 1 {
+            dx = B::float_sum_dim(dx, 0); // the shared batch collects every member's gradient
         }
-        if let Some(node) = node_x {
-            let w: FloatTensor<B> = checkpointer.retrieve_node_output(w_state.expect("w is checkpointed for dx"));
-            let mut dx = B::ensemble_matmul(grad, B::float_swap_dims(w, 1, 2)); // [K, N, in]
-            if x_batch == 1 && members > 1 {
-                dx = B::float_sum_dim(dx, 0); // the shared batch collects every member's gradient
-            }
-            grads.register::<B>(node.id, dx);
-        }
+        grads.register::<B>(node, dx);
     }
 }
 
 impl<B: Backend + EnsembleOps, C: CheckpointStrategy> EnsembleOps for Autodiff<B, C> {
     fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
-        let x_tracked = x.is_tracked();
-        let w_tracked = w.is_tracked();
-        let x_batch = x.primitive().shape()[0];
-        match EnsembleAffineBackward
-            .prepare::<C>([x.node(), w.node(), b.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(mut prep) => {
-                // x is only needed for w's gradient and w only for x's.
-                let x_state = w_tracked.then(|| prep.checkpoint(&x));
-                let w_state = x_tracked.then(|| prep.checkpoint(&w));
-                let out = B::ensemble_affine(x.into_primitive(), w.into_primitive(), b.into_primitive());
-                prep.finish((x_state, w_state, x_batch), out)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::ensemble_affine(
-                x.into_primitive(),
-                w.into_primitive(),
-                b.into_primitive(),
-            )),
+        affine_node::<B, C>(x, w, b, false)
+    }
+
+    fn ensemble_affine_relu(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        affine_node::<B, C>(x, w, b, true)
+    }
+}
+
+/// The fused affine map (`relu`: with its ReLU) on the inner backend, recorded as one node.
+fn affine_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<B, C>>,
+    w: FloatTensor<Autodiff<B, C>>,
+    b: FloatTensor<Autodiff<B, C>>,
+    relu: bool,
+) -> FloatTensor<Autodiff<B, C>> {
+    let inner = if relu {
+        B::ensemble_affine_relu
+    } else {
+        B::ensemble_affine
+    };
+    let x_tracked = x.is_tracked();
+    let w_tracked = w.is_tracked();
+    let x_batch = x.primitive().shape()[0];
+    let node = EnsembleAffineBackward::<B> {
+        _backend: core::marker::PhantomData,
+    };
+    match node
+        .prepare::<C>([x.node(), w.node(), b.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(mut prep) => {
+            // x is only needed for w's gradient and w only for x's.
+            let x_state = w_tracked.then(|| prep.checkpoint(&x));
+            let w_state = x_tracked.then(|| prep.checkpoint(&w));
+            let out = inner(x.into_primitive(), w.into_primitive(), b.into_primitive());
+            // After a ReLU, the output is the mask's source: a shared handle, not a copy.
+            let mask = relu.then(|| out.clone());
+            prep.finish(((x_state, w_state, x_batch), mask), out)
         }
+        OpsKind::UnTracked(prep) => prep.finish(inner(x.into_primitive(), w.into_primitive(), b.into_primitive())),
     }
 }
 
@@ -137,14 +194,47 @@ pub fn ensemble_affine(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
     ))
 }
 
+/// `relu(x @ w + b)` with the shapes of [`ensemble_affine`]: one operation and one autodiff
+/// node on Flex and NdArray (bit-identical to the separate ReLU); burn's ops elsewhere.
+pub fn ensemble_affine_relu(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
+    if !has_fused_affine(&x.device()) {
+        return burn::tensor::activation::relu(x.matmul(w) + b);
+    }
+    Tensor::from_dispatch(<Dispatch as EnsembleOps>::ensemble_affine_relu(
+        x.into_dispatch(),
+        w.into_dispatch(),
+        b.into_dispatch(),
+    ))
+}
+
+/// `act(x @ w + b)` (no activation for `None`): the ReLU fused into the product where the
+/// device has the fused operation, any other activation as its own element-wise pass.
+pub fn ensemble_affine_then(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>, act: Option<Activation>) -> Tensor<3> {
+    match act {
+        None => ensemble_affine(x, w, b),
+        Some(Activation::Relu) => ensemble_affine_relu(x, w, b),
+        Some(other) => other.apply(ensemble_affine(x, w, b)),
+    }
+}
+
+/// What the product's output pass applies to each row range after the product.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Epilogue {
+    /// The product (plus bias) as is.
+    None,
+    /// `max(y, 0)` with NaN kept (burn-flex's `relu`, bit for bit).
+    Relu,
+}
+
 /// Rank-3 f32 batched matmul on Flex tensors of any strides, writing each output matrix once:
 /// onto its bias rows (the kernel accumulates) or, without bias, into uninitialised memory (the
-/// kernel does not read the destination). The kernel is MKL's sgemm where [`crate::blas`]
+/// kernel does not read the destination); then `epilogue` on each piece while it is in cache. The kernel is MKL's sgemm where [`crate::blas`]
 /// found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
 fn flex_batched_matmul(
     lhs: &FloatTensor<Flex>,
     rhs: &FloatTensor<Flex>,
     bias: Option<&FloatTensor<Flex>>,
+    epilogue: Epilogue,
 ) -> Option<FloatTensor<Flex>> {
     let (ls, rs) = (lhs.layout(), rhs.layout());
     if lhs.dtype() != DType::F32
@@ -160,13 +250,22 @@ fn flex_batched_matmul(
     if k == 0 || k != k2 || (lb != batch && lb != 1) || (rb != batch && rb != 1) {
         return None;
     }
-    let bias = match bias {
+    // Each member's bias row, gathered contiguously `[batch, n]` (a few KiB): the product's
+    // pieces copy it onto their own output rows just before accumulating onto them, on the
+    // thread that computes them and while those rows are in cache.
+    let bias_rows: Option<Vec<f32>> = match bias {
         Some(b) => {
             let l = b.layout();
             if b.dtype() != DType::F32 || l.shape().dims::<3>() != [batch, 1, n] {
                 return None;
             }
-            Some((b.storage::<f32>(), l.strides().to_vec(), l.start_offset()))
+            let (data, st, b0) = (b.storage::<f32>(), l.strides(), l.start_offset() as isize);
+            Some(
+                (0..batch)
+                    .flat_map(|i| (0..n).map(move |j| (b0 + i as isize * st[0] + j as isize * st[2]) as usize))
+                    .map(|at| data[at])
+                    .collect(),
+            )
         }
         None => None,
     };
@@ -175,16 +274,6 @@ fn flex_batched_matmul(
     let rhs_data = rhs.storage::<f32>();
     let len = batch * m * n;
     let mut out: Vec<f32> = Vec::with_capacity(len);
-    if let Some((b, bst, b0)) = &bias {
-        for i in 0..batch {
-            // Member i's bias row, then m - 1 copies of it from inside the buffer.
-            let row = out.len();
-            out.extend((0..n).map(|j| b[(*b0 as isize + i as isize * bst[0] + j as isize * bst[2]) as usize]));
-            for _ in 1..m {
-                out.extend_from_within(row..row + n);
-            }
-        }
-    }
     let operands = Operands {
         lhs: lhs_data.as_ptr().wrapping_add(ls.start_offset()) as usize,
         rhs: rhs_data.as_ptr().wrapping_add(rs.start_offset()) as usize,
@@ -192,7 +281,8 @@ fn flex_batched_matmul(
         lhs_strides: [if lb == 1 { 0 } else { lst[0] }, lst[1], lst[2]],
         rhs_strides: [if rb == 1 { 0 } else { rst[0] }, rst[1], rst[2]],
         mnk: [m, n, k],
-        accumulate: bias.is_some(),
+        bias: bias_rows.as_ref().map(|b| b.as_ptr() as usize),
+        epilogue,
         // Chosen on the calling thread (where `blas::without_mkl` may be in force) for all.
         mkl: crate::blas::active(),
     };
@@ -212,7 +302,7 @@ fn flex_batched_matmul(
         // SAFETY: as above, one range covering every row.
         unsafe { operands.rows(0, rows) }
     }
-    // SAFETY: every one of the `len` elements was written above (by the bias fill or by gemm).
+    // SAFETY: every one of the `len` elements was written above (by a piece's bias fill or gemm).
     unsafe { out.set_len(len) };
     Some(FloatTensor::<Flex>::from_data(TensorData::new(
         out,
@@ -270,8 +360,11 @@ struct Operands {
     rhs_strides: [isize; 3],
     /// `[m, n, k]` of each member's product.
     mnk: [usize; 3],
-    /// Add onto the destination (its bias rows) instead of overwriting it.
-    accumulate: bool,
+    /// Address of the `[batch, n]` bias rows: each piece's destination rows are filled with
+    /// its member's row and the product accumulated onto them; `None`: overwritten.
+    bias: Option<usize>,
+    /// Applied to each piece after its product.
+    epilogue: Epilogue,
     /// The kernel: MKL, or the `gemm` crate when `None`.
     mkl: Option<&'static crate::blas::Mkl>,
 }
@@ -288,18 +381,27 @@ impl Operands {
         let [m, n, k] = self.mnk;
         let (ls, rs) = (self.lhs_strides, self.rhs_strides);
         let mkl = self.mkl;
-        let beta = if self.accumulate { 1.0 } else { 0.0 };
+        let accumulate = self.bias.is_some();
+        let beta = if accumulate { 1.0 } else { 0.0 };
         let mut r = from;
         while r < to {
             let (i, row) = (r / m, r % m);
             let count = (m - row).min(to - r);
             // SAFETY: per the contract, these offsets stay inside each operand's storage and
-            // the destination block belongs to this call alone; without `accumulate` (beta 0,
-            // `read_dst` false) neither kernel reads the destination, it writes every element.
+            // the destination block (`count` rows of `n`) belongs to this call alone; the bias
+            // rows hold `batch * n` elements. With bias the block is filled first and then
+            // accumulated onto; without (beta 0, `read_dst` false) neither kernel reads the
+            // destination, it writes every element.
             unsafe {
                 let a = (self.lhs as *const f32).offset(i as isize * ls[0] + row as isize * ls[1]);
                 let b = (self.rhs as *const f32).offset(i as isize * rs[0]);
                 let c = (self.dst as *mut f32).add(r * n);
+                if let Some(bias) = self.bias {
+                    let src = std::slice::from_raw_parts((bias as *const f32).add(i * n), n);
+                    for j in 0..count {
+                        std::ptr::copy_nonoverlapping(src.as_ptr(), c.add(j * n), n);
+                    }
+                }
                 let done =
                     mkl.is_some_and(|mkl| mkl.sgemm([count, n, k], a, [ls[1], ls[2]], b, [rs[1], rs[2]], beta, c));
                 if !done {
@@ -310,7 +412,7 @@ impl Operands {
                         c,
                         1,
                         n as isize,
-                        self.accumulate,
+                        accumulate,
                         a,
                         ls[2],
                         ls[1],
@@ -324,6 +426,16 @@ impl Operands {
                         false,
                         gemm::Parallelism::None,
                     );
+                }
+                if self.epilogue == Epilogue::Relu {
+                    for y in std::slice::from_raw_parts_mut(c, count * n) {
+                        // burn-flex's relu bit for bit: NaN propagates (NaN <= 0 is false), every
+                        // other value not above 0 (-0.0 included) becomes +0. A select, not a
+                        // conditional store: it compiles to a compare and a mask per vector
+                        // (the branchy form ran ~25% of a SAC update).
+                        let v = *y;
+                        *y = if v <= 0.0 { 0.0 } else { v };
+                    }
                 }
             }
             r += count;

@@ -7,7 +7,7 @@ use rand::Rng;
 
 use crate::activation::Activation;
 use crate::ensemble::uniform_init;
-use crate::ensemble_op::{ensemble_affine, has_fused_affine};
+use crate::ensemble_op::{ensemble_affine_then, has_fused_affine};
 use crate::take_weights::TakeWeights;
 
 /// `Linear -> act -> ... -> Linear`, torch-`nn.Linear`-like init (U(+-1/sqrt(in))).
@@ -44,22 +44,26 @@ impl Mlp {
     }
 
     /// `[..., in] -> [..., out]`. On devices with the fused affine operation every layer runs
-    /// as a one-member [`ensemble_affine`] on the flattened rows, which spares Flex's
-    /// zero-fill + copy of each matmul output and the separate bias pass.
+    /// as a one-member fused affine map on the flattened rows (a hidden ReLU fused into it),
+    /// which spares Flex's zero-fill + copy of each matmul output and the separate bias and
+    /// ReLU passes.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         if !has_fused_affine(&x.device()) {
             return self.forward_linear(x);
         }
         let dims = x.dims();
         let rows = dims[..D - 1].iter().product();
-        let h = self.through_layers(x.reshape([1, rows, dims[D - 1]]), |layer, h| {
+        let last = self.layers.len() - 1;
+        let mut h = x.reshape([1, rows, dims[D - 1]]);
+        for (i, layer) in self.layers.iter().enumerate() {
             let [d_in, d_out] = layer.weight.dims();
             let bias = match &layer.bias {
                 Some(b) => b.val().reshape([1, 1, d_out]),
                 None => Tensor::zeros([1, 1, d_out], &h.device()),
             };
-            ensemble_affine(h, layer.weight.val().reshape([1, d_in, d_out]), bias)
-        });
+            let act = (i < last).then_some(self.activation);
+            h = ensemble_affine_then(h, layer.weight.val().reshape([1, d_in, d_out]), bias, act);
+        }
         let mut out = dims;
         out[D - 1] = h.dims()[2];
         h.reshape(out)

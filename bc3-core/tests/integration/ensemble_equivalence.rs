@@ -401,3 +401,84 @@ fn threaded_case(gemm: bool) {
         println!("shared batch {shared}{kernel}: bits equal across 1/2/3 threads: {same}");
     }
 }
+
+/// The hidden layer with its ReLU fused into the product equals the product followed by burn's
+/// own `relu`, BIT FOR BIT: the output, and the gradients of x, w and b (through the layer and a
+/// second one after it), for per-member and shared batches, with either kernel and at 1 and 2
+/// threads (products large enough to be cut into row ranges). The pre-activations include
+/// exact zeros (a zero bias on a zero input row), so the mask's edge is exercised.
+#[test]
+fn fused_relu_layer_is_bit_identical_to_the_separate_relu() {
+    for gemm in [false, true] {
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                if gemm {
+                    bc3_core::blas::without_mkl(|| fused_relu_case(threads, " (gemm crate)"));
+                } else {
+                    fused_relu_case(threads, "");
+                }
+            });
+        }
+    }
+}
+
+fn bits3(t: Tensor<3>) -> Vec<u32> {
+    vec3(t).iter().map(|v| v.to_bits()).collect()
+}
+
+fn fused_relu_case(threads: usize, kernel: &str) {
+    use bc3_core::ensemble_op::{ensemble_affine, ensemble_affine_relu};
+    let (k, n, d_in, d_hid) = (3, 300, 40, 64);
+    for (name, device) in cpu_devices() {
+        for shared in [false, true] {
+            let what = format!("{name}, {threads} threads, shared batch {shared}{kernel}");
+            let xb = if shared { 1 } else { k };
+            // Row 0 of every batch is zero and member 0's bias is zero in its first half, so
+            // some pre-activations are exactly 0.0.
+            let x = random([xb, n, d_in], &device)
+                .slice_assign([0..xb, 0..1, 0..d_in], Tensor::zeros([xb, 1, d_in], &device));
+            let b = random([k, 1, d_hid], &device)
+                .slice_assign([0..1, 0..1, 0..d_hid / 2], Tensor::zeros([1, 1, d_hid / 2], &device));
+            let w = random([k, d_in, d_hid], &device);
+            let w2 = random([k, d_hid, 5], &device);
+            let b2 = random([k, 1, 5], &device);
+            let coef = random([k, n, 5], &device);
+            let run = |fused: bool| {
+                let (x, w, b) = (
+                    leaf(x.clone(), &device),
+                    leaf(w.clone(), &device),
+                    leaf(b.clone(), &device),
+                );
+                let h = if fused {
+                    ensemble_affine_relu(x.clone(), w.clone(), b.clone())
+                } else {
+                    relu(ensemble_affine(x.clone(), w.clone(), b.clone()))
+                };
+                let y = ensemble_affine(h.clone(), w2.clone(), b2.clone());
+                let g = (y * coef.clone()).sum().backward();
+                [
+                    bits3(h),
+                    bits3(x.grad(&g).unwrap()),
+                    bits3(w.grad(&g).unwrap()),
+                    bits3(b.grad(&g).unwrap()),
+                ]
+            };
+            let (fused, separate) = (run(true), run(false));
+            assert!(
+                fused[0].contains(&0u32),
+                "{what}: the case has no exact zero, so it tests no edge"
+            );
+            for (part, (a, b)) in ["output", "dx", "dw", "db"].iter().zip(fused.iter().zip(&separate)) {
+                assert_eq!(a, b, "{what}: {part} differs from relu(affine)");
+            }
+            // Without autodiff (the target critics' path) too.
+            let plain = ensemble_affine_relu(
+                x.clone().without_autodiff(),
+                w.clone().without_autodiff(),
+                b.clone().without_autodiff(),
+            );
+            assert_eq!(bits3(plain), separate[0], "{what}: no-autodiff output");
+        }
+    }
+}
