@@ -1,6 +1,7 @@
 //! `bc3-bench`: the command users run: `train`, `eval`, `bias`, `sweep`, `plot`, `report`, `demo`,
 //! `replay`, and the speed benchmarks `bench env | ensemble | update | train`.
 
+mod allocator;
 mod bench_ensemble;
 mod bench_env;
 mod bench_train;
@@ -23,10 +24,6 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-/// mimalloc instead of glibc malloc: tensors of a few MB are otherwise mmap-ed and unmapped on
-/// every allocation, and the page faults cost the stacked ensemble ~20% of its update time.
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::{Parser, Subcommand};
 
 /// bc3: Bagged Critic for Continuous Control, and the baselines it is compared with.
@@ -96,6 +93,7 @@ enum BenchCommand {
 }
 
 fn main() -> Result<()> {
+    allocator::keep_freed_memory();
     let cli = Cli::parse();
     let result = run(cli);
     // A run or sweep stopped by a signal has checkpointed: say how to resume, exit 75.
