@@ -9,6 +9,7 @@ mod checkpoint_fixture;
 mod configs;
 mod custom_aggregate;
 mod determinism;
+mod feature_sets;
 mod float64_replay;
 mod gymnasium_parity;
 mod input_fuzz;

@@ -1,0 +1,137 @@
+//! The three builds of the test command agree on the features of every crate they share, so
+//! neither the test build nor the GPU variant recompiles what the CPU build already compiled.
+//!
+//! Cargo gives a crate built with other features another hash, and everything above it with
+//! it: one `default` feature of regex-syntax that only proptest (a dev-dependency) asks for
+//! rebuilt arrow, rerun's SDK and burn-core for the test build. bc3-bench's Cargo.toml lists
+//! the shared crates with the union of their features (its "feature unification" block); this
+//! test reads the three feature resolutions from `cargo tree` and fails, naming the crate and
+//! the features to add there, when a dependency change makes them drift apart again.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::process::Command;
+
+/// Crates whose features the GPU variant changes by design (they gain the wgpu backend), so
+/// it rebuilds them anyway; every other shared crate must match.
+const GPU_CHANGES_BY_DESIGN: [&str; 5] = ["burn", "burn-backend", "burn-core", "burn-dispatch", "burn-tensor"];
+
+/// `name version` -> the feature lists it is built with (one per instance: host and target
+/// builds of a crate may differ), from `cargo tree` over the workspace; workspace members
+/// (path packages) are left out.
+fn feature_sets(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| env!("CARGO").to_string());
+    let out = Command::new(&cargo)
+        .current_dir(&root)
+        .args(["tree", "--locked", "--workspace", "--prefix", "none", "-f", "{p} [{f}]"])
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("running `{cargo} tree`: {e}"));
+    assert!(
+        out.status.success(),
+        "`cargo tree {}` failed: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    parse_tree(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// Parses `cargo tree -f '{p} [{f}]' --prefix none` lines (`regex v1.13.2 [default,std]`,
+/// with ` (*)` or ` (proc-macro)` after repeated or host-only entries).
+fn parse_tree(text: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let mut sets: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for line in text.lines() {
+        let Some((package, rest)) = line.split_once(" [") else {
+            continue;
+        };
+        let Some((features, _)) = rest.split_once(']') else {
+            continue;
+        };
+        let package = package.trim_end_matches(" (*)").trim_end_matches(" (proc-macro)");
+        if package.contains(" (/") || package.contains(" (file:") {
+            continue; // a workspace member: rebuilt per clone anyway
+        }
+        let mut parts = package.split_whitespace();
+        let (Some(name), Some(version)) = (parts.next(), parts.next()) else {
+            continue;
+        };
+        sets.entry(format!("{name} {version}"))
+            .or_default()
+            .insert(features.to_string());
+    }
+    sets
+}
+
+/// Every crate of `base` that `other` builds with other features, except `allowed`, as a
+/// message naming the fix. `other` may build a crate a second time with other features (a
+/// host-side instance for its own proc-macros): that compiles something new but rebuilds
+/// nothing, so only a `base` feature list missing from `other` counts.
+fn drift(
+    base_name: &str,
+    base: &BTreeMap<String, BTreeSet<String>>,
+    other_name: &str,
+    other: &BTreeMap<String, BTreeSet<String>>,
+    allowed: &[&str],
+) -> Vec<String> {
+    let mut problems = Vec::new();
+    for (package, features) in other {
+        let name = package.split(' ').next().unwrap_or(package);
+        if allowed.contains(&name) {
+            continue;
+        }
+        if let Some(base_features) = base.get(package)
+            && !base_features.is_subset(features)
+        {
+            problems.push(format!(
+                "{package}: {base_name} builds it with {base_features:?}, {other_name} with {features:?}; \
+                 add it to bc3-bench/Cargo.toml's feature unification block with the union"
+            ));
+        }
+    }
+    problems
+}
+
+#[test]
+fn the_parser_reads_cargo_tree_lines() {
+    let sets = parse_tree(
+        "regex v1.13.2 [default,std]\nregex v1.13.2 [default,std] (*)\nsyn v2.0.1 [full] (proc-macro)\n\
+         bc3-core v0.1.0 (/work/bc3-core) [wgpu]\nno features here\n",
+    );
+    assert_eq!(sets.len(), 2, "{sets:?}");
+    assert_eq!(sets["regex v1.13.2"], BTreeSet::from(["default,std".to_string()]));
+    assert_eq!(sets["syn v2.0.1"], BTreeSet::from(["full".to_string()]));
+    let other = parse_tree("regex v1.13.2 [std]\nsyn v2.0.1 [full]\nsyn v2.0.1 [default,full]\n");
+    let problems = drift("A", &sets, "B", &other, &[]);
+    assert_eq!(problems.len(), 1, "{problems:?}");
+    assert!(
+        problems[0].starts_with("regex v1.13.2: A builds it with"),
+        "{problems:?}"
+    );
+    assert!(drift("A", &sets, "B", &other, &["regex"]).is_empty());
+}
+
+#[test]
+fn cpu_test_and_gpu_builds_share_their_common_crates() {
+    let cpu = feature_sets(&["-e", "normal,build"]);
+    let test = feature_sets(&["-e", "normal,build,dev"]);
+    let gpu = feature_sets(&["-e", "normal,build,dev", "--features", "bc3-core/wgpu"]);
+    assert!(
+        cpu.len() > 300 && cpu.contains_key("burn-flex v0.22.1"),
+        "cargo tree gave {} crates",
+        cpu.len()
+    );
+    let mut problems = drift("the CPU build", &cpu, "the test build", &test, &[]);
+    problems.extend(drift(
+        "the test build",
+        &test,
+        "the GPU variant",
+        &gpu,
+        &GPU_CHANGES_BY_DESIGN,
+    ));
+    assert!(
+        problems.is_empty(),
+        "features drift between builds:\n{}",
+        problems.join("\n")
+    );
+}
