@@ -6,8 +6,8 @@
 //! and then copied once more into an aligned buffer (burn-flex 0.22 allocates it through
 //! `Bytes::from_bytes_vec`, which re-aligns a `Vec<u8>` by copying). Profiles of the critic's
 //! forward + backward put those two passes at ~9% of the time. Here the Flex kernel writes the
-//! bias rows into a fresh `f32` buffer and lets `gemm` accumulate the product onto them (one
-//! pass, no zeroing, no copy, no separate add), and the backward pass is one node computing
+//! product into a fresh `f32` buffer (no zeroing, no copy) and adds the bias, with the ReLU of
+//! a hidden layer, in one pass over each piece while it is in cache, and the backward pass is one node computing
 //! the three gradients with the same copy-free batched matmul. Other backends run the default
 //! bodies, i.e. burn's own matmul and add, with the same single-node backward.
 
@@ -227,9 +227,9 @@ enum Epilogue {
 }
 
 /// Rank-3 f32 batched matmul on Flex tensors of any strides, writing each output matrix once:
-/// onto its bias rows (the kernel accumulates) or, without bias, into uninitialised memory (the
-/// kernel does not read the destination); then `epilogue` on each piece while it is in cache. The kernel is MKL's sgemm where [`crate::blas`]
-/// found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
+/// into uninitialised memory (the kernel does not read the destination), then the bias and
+/// `epilogue` on each piece while it is in cache. The kernel is MKL's sgemm where
+/// [`crate::blas`] found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
 fn flex_batched_matmul(
     lhs: &FloatTensor<Flex>,
     rhs: &FloatTensor<Flex>,
@@ -250,9 +250,8 @@ fn flex_batched_matmul(
     if k == 0 || k != k2 || (lb != batch && lb != 1) || (rb != batch && rb != 1) {
         return None;
     }
-    // Each member's bias row, gathered contiguously `[batch, n]` (a few KiB): the product's
-    // pieces copy it onto their own output rows just before accumulating onto them, on the
-    // thread that computes them and while those rows are in cache.
+    // Each member's bias row, gathered contiguously `[batch, n]` (a few KiB): each piece adds
+    // it to its own output rows right after its product, on the thread that computed them.
     let bias_rows: Option<Vec<f32>> = match bias {
         Some(b) => {
             let l = b.layout();
@@ -302,7 +301,7 @@ fn flex_batched_matmul(
         // SAFETY: as above, one range covering every row.
         unsafe { operands.rows(0, rows) }
     }
-    // SAFETY: every one of the `len` elements was written above (by a piece's bias fill or gemm).
+    // SAFETY: every one of the `len` elements was written above (by the kernel, beta 0).
     unsafe { out.set_len(len) };
     Some(FloatTensor::<Flex>::from_data(TensorData::new(
         out,
@@ -360,8 +359,8 @@ struct Operands {
     rhs_strides: [isize; 3],
     /// `[m, n, k]` of each member's product.
     mnk: [usize; 3],
-    /// Address of the `[batch, n]` bias rows: each piece's destination rows are filled with
-    /// its member's row and the product accumulated onto them; `None`: overwritten.
+    /// Address of the `[batch, n]` bias rows: each piece's rows get their member's row added
+    /// after the product (see [`finish_piece`]); `None`: no bias.
     bias: Option<usize>,
     /// Applied to each piece after its product.
     epilogue: Epilogue,
@@ -381,27 +380,30 @@ impl Operands {
         let [m, n, k] = self.mnk;
         let (ls, rs) = (self.lhs_strides, self.rhs_strides);
         let mkl = self.mkl;
-        let accumulate = self.bias.is_some();
-        let beta = if accumulate { 1.0 } else { 0.0 };
         let mut r = from;
         while r < to {
             let (i, row) = (r / m, r % m);
             let count = (m - row).min(to - r);
             // SAFETY: per the contract, these offsets stay inside each operand's storage and
             // the destination block (`count` rows of `n`) belongs to this call alone; the bias
-            // rows hold `batch * n` elements. With bias the block is filled first and then
-            // accumulated onto; without (beta 0, `read_dst` false) neither kernel reads the
-            // destination, it writes every element.
+            // rows hold `batch * n` elements. With beta 0 (`read_dst` false) neither kernel reads
+            // the destination; it writes every element (a bias-first row is filled first).
             unsafe {
                 let a = (self.lhs as *const f32).offset(i as isize * ls[0] + row as isize * ls[1]);
                 let b = (self.rhs as *const f32).offset(i as isize * rs[0]);
                 let c = (self.dst as *mut f32).add(r * n);
-                if let Some(bias) = self.bias {
-                    let src = std::slice::from_raw_parts((bias as *const f32).add(i * n), n);
-                    for j in 0..count {
-                        std::ptr::copy_nonoverlapping(src.as_ptr(), c.add(j * n), n);
-                    }
+                let bias = self
+                    .bias
+                    .map(|bias| std::slice::from_raw_parts((bias as *const f32).add(i * n), n));
+                // A single row keeps the bias-first form (the row filled with the bias, the
+                // kernel accumulating onto it): the gemm crate's matrix-vector kernel adds each
+                // term to the destination as it goes, so adding the bias after would round
+                // differently there (see [`finish_piece`]).
+                let bias_first = if count == 1 { bias } else { None };
+                if let Some(bias) = bias_first {
+                    std::ptr::copy_nonoverlapping(bias.as_ptr(), c, n);
                 }
+                let beta = if bias_first.is_some() { 1.0 } else { 0.0 };
                 let done =
                     mkl.is_some_and(|mkl| mkl.sgemm([count, n, k], a, [ls[1], ls[2]], b, [rs[1], rs[2]], beta, c));
                 if !done {
@@ -412,7 +414,7 @@ impl Operands {
                         c,
                         1,
                         n as isize,
-                        accumulate,
+                        bias_first.is_some(),
                         a,
                         ls[2],
                         ls[1],
@@ -427,19 +429,45 @@ impl Operands {
                         gemm::Parallelism::None,
                     );
                 }
-                if self.epilogue == Epilogue::Relu {
-                    for y in std::slice::from_raw_parts_mut(c, count * n) {
-                        // burn-flex's relu bit for bit: NaN propagates (NaN <= 0 is false), every
-                        // other value not above 0 (-0.0 included) becomes +0. A select, not a
-                        // conditional store: it compiles to a compare and a mask per vector
-                        // (the branchy form ran ~25% of a SAC update).
-                        let v = *y;
-                        *y = if v <= 0.0 { 0.0 } else { v };
-                    }
-                }
+                let piece = std::slice::from_raw_parts_mut(c, count * n);
+                finish_piece(piece, if bias_first.is_some() { None } else { bias }, self.epilogue);
             }
             r += count;
         }
+    }
+}
+
+/// The output pass of one piece (`count` rows of `n`, just written by the kernel): its
+/// member's bias row added to every row, then the epilogue, while the piece is in cache.
+///
+/// The sum is `product + bias`, the same single rounding as the kernel's accumulation onto
+/// bias rows (`bias + product`, beta 1) that this pass replaced, as long as the kernel sums
+/// the whole depth `k` before it touches the destination. MKL does on every shape tested, the
+/// gemm crate on all but single rows (which therefore keep the bias-first form); the unit test
+/// `bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows` checks every
+/// preset's layer shapes against that earlier form bit for bit, for both kernels. The ReLU is burn-flex's
+/// bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0 (-0.0
+/// included) becomes +0. Selects, not conditional stores: they compile to a compare and a
+/// mask per vector (a branchy form ran ~25% of a SAC update).
+fn finish_piece(piece: &mut [f32], bias: Option<&[f32]>, epilogue: Epilogue) {
+    let relu = |v: f32| if v <= 0.0 { 0.0 } else { v };
+    match (bias, epilogue) {
+        (Some(bias), Epilogue::Relu) => {
+            for row in piece.chunks_exact_mut(bias.len()) {
+                for (y, &b) in row.iter_mut().zip(bias) {
+                    *y = relu(*y + b);
+                }
+            }
+        }
+        (Some(bias), Epilogue::None) => {
+            for row in piece.chunks_exact_mut(bias.len()) {
+                for (y, &b) in row.iter_mut().zip(bias) {
+                    *y += b;
+                }
+            }
+        }
+        (None, Epilogue::Relu) => piece.iter_mut().for_each(|y| *y = relu(*y)),
+        (None, Epilogue::None) => {}
     }
 }
 
@@ -485,5 +513,131 @@ mod tests {
                 .iter()
                 .all(|&(a, b)| a % 1280 == 0 && b % 1280 == 0)
         );
+    }
+
+    /// `[batch, m, k] @ [batch, k, n]` (each member its own operands), contiguous, computed
+    /// the way this module did before its output pass added the bias: every output row filled
+    /// with its member's bias, the kernel accumulating onto it (beta 1), one call per member.
+    fn accumulated_onto_bias_rows(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        [batch, m, k, n]: [usize; 4],
+        mkl: Option<&'static crate::blas::Mkl>,
+    ) -> Vec<f32> {
+        let mut out: Vec<f32> = (0..batch * m)
+            .flat_map(|r| b[(r / m) * n..(r / m + 1) * n].to_vec())
+            .collect();
+        for i in 0..batch {
+            let (a, w, c) = (
+                x[i * m * k..].as_ptr(),
+                w[i * k * n..].as_ptr(),
+                out[i * m * n..].as_mut_ptr(),
+            );
+            // SAFETY: contiguous row-major operands of exactly these shapes.
+            unsafe {
+                let done = mkl.is_some_and(|mkl| mkl.sgemm([m, n, k], a, [k as isize, 1], w, [n as isize, 1], 1.0, c));
+                if !done {
+                    let p = gemm::Parallelism::None;
+                    gemm::gemm(
+                        m, n, k, c, 1, n as isize, true, a, 1, k as isize, w, 1, n as isize, 1.0, 1.0, false, false,
+                        false, p,
+                    );
+                }
+            }
+        }
+        out
+    }
+
+    /// Adding the bias in the output pass (kernel at beta 0) gives the bits the kernel gave
+    /// accumulating onto bias rows, on every layer the presets run: each task's critic and actor
+    /// layers, at the update's batch, the BC3 target pass's K x N rows, the single row of
+    /// acting and a few odd row counts, for MKL (where present) and the gemm crate, with and
+    /// without the ReLU. (Without the single-row exception, the gemm crate's 1-row products
+    /// differed in ~80% of their elements: this test caught it.)
+    #[test]
+    fn bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows() {
+        let tasks = [(11, 3), (17, 6), (105, 8), (348, 17)];
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut random = |len: usize| -> Vec<f32> {
+            (0..len)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    (state >> 40) as f32 / (1u64 << 24) as f32 * 4.0 - 2.0
+                })
+                .collect()
+        };
+        let mut shapes = Vec::new();
+        for (obs, act) in tasks {
+            for (members, rows) in [
+                (1, 256),
+                (2, 256),
+                (5, 256),
+                (5, 1280),
+                (1, 1),
+                (1, 2),
+                (2, 3),
+                (1, 7),
+                (1, 40),
+                (2, 100),
+                (1, 1000),
+            ] {
+                for (d_in, d_out) in [(obs + act, 256), (obs, 256), (256, 256), (256, 1), (256, 2 * act)] {
+                    shapes.push([members, rows, d_in, d_out]);
+                }
+            }
+        }
+        let kernels: Vec<(&str, Option<&'static crate::blas::Mkl>)> =
+            [("gemm crate", None), ("MKL", crate::blas::mkl())]
+                .into_iter()
+                .filter(|(name, mkl)| *name == "gemm crate" || mkl.is_some())
+                .collect();
+        let mut checked = 0;
+        for &(kernel, mkl) in &kernels {
+            for &[batch, m, k, n] in &shapes {
+                let (x, w, b) = (random(batch * m * k), random(batch * k * n), random(batch * n));
+                let reference = accumulated_onto_bias_rows(&x, &w, &b, [batch, m, k, n], mkl);
+                let tensor = |data: &[f32], shape: [usize; 3]| {
+                    FloatTensor::<Flex>::from_data(TensorData::new(data.to_vec(), Shape::new(shape)))
+                };
+                let (xt, wt, bt) = (
+                    tensor(&x, [batch, m, k]),
+                    tensor(&w, [batch, k, n]),
+                    tensor(&b, [batch, 1, n]),
+                );
+                for epilogue in [Epilogue::None, Epilogue::Relu] {
+                    let run = || flex_batched_matmul(&xt, &wt, Some(&bt), epilogue).expect("an f32 rank-3 product");
+                    let got = if mkl.is_some() {
+                        run()
+                    } else {
+                        crate::blas::without_mkl(run)
+                    };
+                    let expected: Vec<u32> = reference
+                        .iter()
+                        .map(|&v| {
+                            let v = if epilogue == Epilogue::Relu && v <= 0.0 {
+                                0.0f32
+                            } else {
+                                v
+                            };
+                            v.to_bits()
+                        })
+                        .collect();
+                    let got: Vec<u32> = got.storage::<f32>().iter().map(|v| v.to_bits()).collect();
+                    let differ = got.iter().zip(&expected).filter(|(g, e)| g != e).count();
+                    assert_eq!(
+                        differ,
+                        0,
+                        "{kernel}, [K, N, in, out] = {:?}, {epilogue:?}: {differ} of {} elements differ",
+                        [batch, m, k, n],
+                        got.len()
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 2 * shapes.len(), "checked {checked}");
     }
 }
