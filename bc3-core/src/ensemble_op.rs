@@ -7,8 +7,8 @@
 //! `Bytes::from_bytes_vec`, which re-aligns a `Vec<u8>` by copying). Profiles of the critic's
 //! forward + backward put those two passes at ~9% of the time. Here the Flex kernel writes the
 //! product into a fresh `f32` buffer (no zeroing, no copy) and adds the bias, with the ReLU of
-//! a hidden layer, in one pass over each piece while it is in cache, and the backward pass is one node computing
-//! the three gradients with the same copy-free batched matmul. Other backends run the default
+//! a hidden layer, in one pass over each piece while it is in cache, and the backward pass is
+//! one node computing the three gradients with the same copy-free batched matmul. Other backends run the default
 //! bodies, i.e. burn's own matmul and add, with the same single-node backward.
 
 // burn 0.22 deprecates burn-ndarray in favour of flex; the owner asked for both CPU backends.
@@ -399,7 +399,7 @@ impl Operands {
                 // kernel accumulating onto it): the gemm crate's matrix-vector kernel adds each
                 // term to the destination as it goes, so adding the bias after would round
                 // differently there (see [`finish_piece`]).
-                let bias_first = if count == 1 { bias } else { None };
+                let (bias_first, bias_after) = if count == 1 { (bias, None) } else { (None, bias) };
                 if let Some(bias) = bias_first {
                     std::ptr::copy_nonoverlapping(bias.as_ptr(), c, n);
                 }
@@ -430,7 +430,7 @@ impl Operands {
                     );
                 }
                 let piece = std::slice::from_raw_parts_mut(c, count * n);
-                finish_piece(piece, if bias_first.is_some() { None } else { bias }, self.epilogue);
+                finish_piece(piece, bias_after, self.epilogue);
             }
             r += count;
         }
@@ -445,8 +445,8 @@ impl Operands {
 /// the whole depth `k` before it touches the destination. MKL does on every shape tested, the
 /// gemm crate on all but single rows (which therefore keep the bias-first form); the unit test
 /// `bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows` checks every
-/// preset's layer shapes against that earlier form bit for bit, for both kernels. The ReLU is burn-flex's
-/// bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0 (-0.0
+/// preset's layer shapes against that earlier form bit for bit, for both kernels. The ReLU is
+/// burn-flex's bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0 (-0.0
 /// included) becomes +0. Selects, not conditional stores: they compile to a compare and a
 /// mask per vector (a branchy form ran ~25% of a SAC update).
 fn finish_piece(piece: &mut [f32], bias: Option<&[f32]>, epilogue: Epilogue) {
