@@ -2,9 +2,10 @@
 //! some evaluation (every 5k steps, 10 deterministic episodes) with mean return >= -250, where
 //! a random policy scores about -1200 — for 2 seeds,
 //! running exactly the quick presets users can run (`configs/quick/<algo>-pendulum.toml`:
-//! 2 x 64 networks, batch 128).
+//! 2 x 64 networks, batch 128). A seed stops at its first evaluation that clears the bar: the
+//! steps after it cannot change the verdict, and skipping them halves the test's time.
 
-use bc3_agents::{AgentBuilder, MemorySink, RunConfig, train};
+use bc3_agents::{AgentBuilder, MemorySink, RunConfig, Trainer};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
@@ -17,7 +18,9 @@ fn load(algo: &str) -> RunConfig {
     toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn final_return(run: &RunConfig, seed: u64) -> f64 {
+/// The best evaluation of `seed` within the preset's steps, training only until one clears
+/// [`SOLVED`].
+fn best_return(run: &RunConfig, seed: u64) -> f64 {
     let device = device_by_name("flex").unwrap();
     let mut env = make(&run.env, &EnvOptions::default()).unwrap();
     let mut eval_env = make(&run.env, &EnvOptions::default()).unwrap();
@@ -30,32 +33,31 @@ fn final_return(run: &RunConfig, seed: u64) -> f64 {
         ..run.trainer.clone()
     };
     let t0 = std::time::Instant::now();
-    let summary = train(
-        &trainer,
-        agent.as_mut(),
-        env.as_mut(),
-        eval_env.as_mut(),
-        &mut MemorySink::default(),
-    )
-    .unwrap();
+    let (total, every) = (trainer.total_steps, trainer.eval_every);
+    let mut loop_ = Trainer::new(trainer, agent.as_mut(), env.as_mut(), eval_env.as_mut());
+    let mut sink = MemorySink::default();
+    let mut best = f64::NEG_INFINITY;
+    let mut until = 0;
+    while until < total && best < SOLVED {
+        until = (until + every).min(total);
+        loop_.run_until(until, &mut sink).unwrap();
+        best = loop_.summary().evaluations.iter().map(|e| e.1).fold(best, f64::max);
+    }
+    let summary = loop_.summary();
     eprintln!(
         "{} seed {seed}: evaluations {:?} in {:.0} s",
         run.agent.name,
         summary.evaluations,
         t0.elapsed().as_secs_f64()
     );
-    summary
-        .evaluations
-        .iter()
-        .map(|e| e.1)
-        .fold(f64::NEG_INFINITY, f64::max)
+    best
 }
 
 fn check(algo: &str) {
     let run = load(algo);
     assert_eq!(run.trainer.total_steps, 15_000, "the bar is stated for 15k steps");
     for seed in [1, 2] {
-        let ret = final_return(&run, seed);
+        let ret = best_return(&run, seed);
         assert!(
             ret >= SOLVED,
             "{algo} seed {seed}: best evaluation {ret:.1} < {SOLVED} within 15k steps"
