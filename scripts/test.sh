@@ -3,9 +3,11 @@
 # driver if needed, checks formatting and lints, then runs every test of the workspace (unit,
 # integration, doc-tests) in the one release profile, in two builds that share a target dir:
 #   1. the CPU build (flex + ndarray: what `scripts/run.sh` and `cargo bc3` build), every test;
-#   2. the GPU variant (`--features bc3-core/wgpu`), only the two GPU test binaries (`gpu`,
-#      `gpu_train`), on whatever Vulkan driver there is: lavapipe, Mesa's software one, where no
-#      GPU is. Cargo keeps both builds, so later runs rebuild neither.
+#   2. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
+#      the NdArray backend, which its tests do not use and which would cost ~3 min to compile a
+#      second time), only the two GPU test binaries (`gpu`, `gpu_train`), on whatever Vulkan
+#      driver there is: lavapipe, Mesa's software one, where no GPU is. Cargo keeps both builds,
+#      so later runs rebuild neither.
 # Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the GPU
 # stage then runs only with BC3_GPU_TESTS=1.
 set -euo pipefail
@@ -42,5 +44,5 @@ else
   echo "test.sh: no Vulkan driver (see the message above); the GPU tests will skip" >&2
   export BC3_NO_VULKAN=1
 fi
-echo "test.sh: stage 2 of 2, the GPU variant (--features bc3-core/wgpu): the GPU tests" >&2
-cargo test --release --workspace --features bc3-core/wgpu --test gpu --test gpu_train
+echo "test.sh: stage 2 of 2, the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests" >&2
+cargo test --release --workspace --no-default-features --features bc3-core/wgpu --test gpu --test gpu_train

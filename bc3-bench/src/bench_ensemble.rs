@@ -20,7 +20,7 @@ fn rng() -> rand_chacha::ChaCha8Rng {
 #[derive(Debug, Args)]
 pub struct BenchEnsembleArgs {
     /// Backends to measure.
-    #[arg(long, value_delimiter = ',', default_value = "flex,ndarray")]
+    #[arg(long, value_delimiter = ',', default_value = bc3_core::device::CPU_DEVICES)]
     devices: Vec<String>,
     /// Ensemble sizes.
     #[arg(long, value_delimiter = ',', default_value = "2,5,7")]

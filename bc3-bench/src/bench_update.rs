@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 #[derive(Debug, Args)]
 pub struct BenchUpdateArgs {
     /// Backends to measure.
-    #[arg(long, value_delimiter = ',', default_value = "flex,ndarray")]
+    #[arg(long, value_delimiter = ',', default_value = bc3_core::device::CPU_DEVICES)]
     devices: Vec<String>,
     /// Thread counts (each in its own process, `RAYON_NUM_THREADS`).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]

@@ -1,7 +1,8 @@
 //! Run-time backend choice: a name (`flex`, `ndarray`, `wgpu`, `cuda:1`) becomes a burn
 //! [`Device`] with autodiff.
 //!
-//! The CPU backends are always built; the GPU ones are cargo features (`--features wgpu`,
+//! The CPU backends are built by default (NdArray behind the default `ndarray` feature, which
+//! only the GPU test stage turns off); the GPU ones are cargo features (`--features wgpu`,
 //! `--features cuda`), so the default build neither compiles nor waits for them. Every module
 //! takes the device it is given, so choosing a GPU never changes the code that runs on it.
 
@@ -10,6 +11,7 @@ use burn::tensor::Device;
 /// The backends this build carries; a GPU name takes an optional `:N` adapter index.
 pub const DEVICE_NAMES: &[&str] = &[
     "flex",
+    #[cfg(feature = "ndarray")]
     "ndarray",
     #[cfg(feature = "wgpu")]
     "wgpu",
@@ -52,8 +54,14 @@ pub fn device_by_name(name: &str) -> Result<Device, UnknownDevice> {
     };
     match (backend, index) {
         ("flex", None) => Ok(Device::flex().autodiff()),
+        #[cfg(feature = "ndarray")]
         #[allow(deprecated)] // burn 0.22 deprecates burn-ndarray in favour of flex; the owner asked for both
         ("ndarray", None) => Ok(Device::ndarray().autodiff()),
+        #[cfg(not(feature = "ndarray"))]
+        ("ndarray", None) => Err(UnknownDevice::NotBuilt {
+            name: name.to_owned(),
+            backend: "ndarray",
+        }),
         ("flex" | "ndarray", Some(_)) => Err(UnknownDevice::BadIndex(name.to_owned())),
         ("wgpu", index) => wgpu_device(name, index),
         ("cuda", index) => cuda_device(name, index),
@@ -94,11 +102,18 @@ pub fn is_cpu(device: &Device) -> bool {
     crate::ensemble_op::has_fused_affine(device)
 }
 
+/// The CPU backends this build carries, comma-separated: the benchmarks' default `--device`.
+pub const CPU_DEVICES: &str = if cfg!(feature = "ndarray") {
+    "flex,ndarray"
+} else {
+    "flex"
+};
+
 /// Both CPU devices with autodiff, for tests that must hold on every backend.
 pub fn cpu_devices() -> Vec<(&'static str, Device)> {
-    ["flex", "ndarray"]
-        .iter()
-        .map(|n| (*n, device_by_name(n).expect("built-in device")))
+    CPU_DEVICES
+        .split(',')
+        .map(|n| (n, device_by_name(n).expect("built-in device")))
         .collect()
 }
 
@@ -122,7 +137,13 @@ mod tests {
     #[test]
     fn names_parse_and_bad_names_say_why() {
         assert!(device_by_name("flex").is_ok());
+        #[cfg(feature = "ndarray")]
         assert!(device_by_name("ndarray").is_ok());
+        #[cfg(not(feature = "ndarray"))]
+        {
+            let err = device_by_name("ndarray").unwrap_err().to_string();
+            assert!(err.contains("--features bc3-bench/ndarray"), "{err}");
+        }
         let err = device_by_name("tpu").unwrap_err().to_string();
         assert!(err.contains("unknown device 'tpu'") && err.contains("flex"), "{err}");
         let err = device_by_name("flex:1").unwrap_err().to_string();

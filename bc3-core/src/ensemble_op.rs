@@ -14,6 +14,8 @@
 // burn 0.22 deprecates burn-ndarray in favour of flex; the owner asked for both CPU backends.
 #![allow(deprecated)]
 
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -21,14 +23,15 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::{ActivationOps, FloatTensorOps};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, NdArray, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
 use rayon::prelude::*;
 
 use crate::activation::Activation;
 
 /// Backends that run the ensemble's affine layers as one fused operation.
-#[backend_extension(NdArray, Flex, Autodiff)]
+#[cfg_attr(feature = "ndarray", backend_extension(NdArray, Flex, Autodiff))]
+#[cfg_attr(not(feature = "ndarray"), backend_extension(Flex, Autodiff))]
 pub trait EnsembleOps: Backend {
     /// `x [Bx, N, in] @ w [K, in, out] + b [K, 1, out] -> [K, N, out]`, where `Bx` is K (each
     /// member its own batch) or 1 (one batch shared by all members, never copied K times).
@@ -50,6 +53,7 @@ pub trait EnsembleOps: Backend {
     }
 }
 
+#[cfg(feature = "ndarray")]
 impl EnsembleOps for NdArray {}
 
 impl EnsembleOps for Flex {
@@ -175,10 +179,12 @@ fn affine_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
 /// Whether `device` runs [`ensemble_affine`] (Flex and NdArray, with or without autodiff);
 /// other backends (wgpu, cuda) compose burn's own matmul and add instead.
 pub fn has_fused_affine(device: &Device) -> bool {
-    matches!(
-        device.clone().inner().as_dispatch(),
-        DispatchDevice::Flex(_) | DispatchDevice::NdArray(_)
-    )
+    match device.clone().inner().as_dispatch() {
+        DispatchDevice::Flex(_) => true,
+        #[cfg(feature = "ndarray")]
+        DispatchDevice::NdArray(_) => true,
+        _ => false,
+    }
 }
 
 /// `x [Bx, N, in] @ w [K, in, out] + b [K, 1, out] -> [K, N, out]` as one backend operation

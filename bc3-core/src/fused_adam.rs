@@ -272,8 +272,11 @@ mod tests {
         let (p, state) = adam.fused(1e-3, p, g, None).ok().expect("fused on Flex");
         let (_, g) = make("flex");
         assert!(adam.fused(1e-3, p, g, Some(state)).is_ok(), "second step fused too");
-        let (p, g) = make("ndarray");
-        assert!(adam.fused(1e-3, p, g, None).is_err(), "ndarray goes to burn's Adam");
+        #[cfg(feature = "ndarray")]
+        {
+            let (p, g) = make("ndarray");
+            assert!(adam.fused(1e-3, p, g, None).is_err(), "ndarray goes to burn's Adam");
+        }
     }
 
     #[test]
@@ -291,6 +294,7 @@ mod tests {
         assert_eq!(FUSED_STEPS.with(|c| c.get()), before);
     }
 
+    #[cfg(feature = "ndarray")]
     #[test]
     fn other_backends_run_burns_adam() {
         let device = device_by_name("ndarray").unwrap();

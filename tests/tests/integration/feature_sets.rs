@@ -64,9 +64,11 @@ fn parse_tree(text: &str) -> BTreeMap<String, BTreeSet<String>> {
 }
 
 /// Every crate of `base` that `other` builds with other features, except `allowed`, as a
-/// message naming the fix. `other` may build a crate a second time with other features (a
-/// host-side instance for its own proc-macros): that compiles something new but rebuilds
-/// nothing, so only a `base` feature list missing from `other` counts.
+/// message naming the fix. A feature list of `base` replaced by another in `other` rebuilds the
+/// crate and everything above it. Only adding an instance (a second, host-side build for
+/// `other`'s own proc-macros) compiles something new but rebuilds nothing, and only dropping one
+/// (`other` lacks the crates that needed it, e.g. the GPU variant's missing NdArray) rebuilds
+/// nothing at all: neither counts.
 fn drift(
     base_name: &str,
     base: &BTreeMap<String, BTreeSet<String>>,
@@ -82,6 +84,7 @@ fn drift(
         }
         if let Some(base_features) = base.get(package)
             && !base_features.is_subset(features)
+            && !features.is_subset(base_features)
         {
             problems.push(format!(
                 "{package}: {base_name} builds it with {base_features:?}, {other_name} with {features:?}; \
@@ -96,12 +99,14 @@ fn drift(
 fn the_parser_reads_cargo_tree_lines() {
     let sets = parse_tree(
         "regex v1.13.2 [default,std]\nregex v1.13.2 [default,std] (*)\nsyn v2.0.1 [full] (proc-macro)\n\
-         bc3-core v0.1.0 (/work/bc3-core) [wgpu]\nno features here\n",
+         bc3-core v0.1.0 (/work/bc3-core) [wgpu]\nno features here\ngetrandom v0.4.4 []\ngetrandom v0.4.4 [std]\n",
     );
-    assert_eq!(sets.len(), 2, "{sets:?}");
+    assert_eq!(sets.len(), 3, "{sets:?}");
     assert_eq!(sets["regex v1.13.2"], BTreeSet::from(["default,std".to_string()]));
     assert_eq!(sets["syn v2.0.1"], BTreeSet::from(["full".to_string()]));
-    let other = parse_tree("regex v1.13.2 [std]\nsyn v2.0.1 [full]\nsyn v2.0.1 [default,full]\n");
+    // regex replaced: a rebuild. syn gains a second instance, getrandom loses one: neither.
+    let other =
+        parse_tree("regex v1.13.2 [std]\nsyn v2.0.1 [full]\nsyn v2.0.1 [default,full]\ngetrandom v0.4.4 [std]\n");
     let problems = drift("A", &sets, "B", &other, &[]);
     assert_eq!(problems.len(), 1, "{problems:?}");
     assert!(
@@ -115,11 +120,22 @@ fn the_parser_reads_cargo_tree_lines() {
 fn cpu_test_and_gpu_builds_share_their_common_crates() {
     let cpu = feature_sets(&["-e", "normal,build"]);
     let test = feature_sets(&["-e", "normal,build,dev"]);
-    let gpu = feature_sets(&["-e", "normal,build,dev", "--features", "bc3-core/wgpu"]);
+    // The GPU stage's own command line (scripts/test.sh): without the NdArray backend.
+    let gpu = feature_sets(&[
+        "-e",
+        "normal,build,dev",
+        "--no-default-features",
+        "--features",
+        "bc3-core/wgpu",
+    ]);
     assert!(
-        cpu.len() > 300 && cpu.contains_key("burn-flex v0.22.1"),
+        cpu.len() > 300 && cpu.contains_key("burn-flex v0.22.1") && cpu.contains_key("burn-ndarray v0.22.1"),
         "cargo tree gave {} crates",
         cpu.len()
+    );
+    assert!(
+        gpu.contains_key("burn-wgpu v0.22.1") && !gpu.contains_key("burn-ndarray v0.22.1"),
+        "the GPU variant should build wgpu and not NdArray"
     );
     let mut problems = drift("the CPU build", &cpu, "the test build", &test, &[]);
     problems.extend(drift(
