@@ -14,7 +14,15 @@
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-deps="$root/.deps"
+# BC3_DEPS_DIR keeps .deps outside the clone (.deps becomes a link to it), so consecutive clones
+# on one machine reuse the downloads and venvs instead of ~30 s and 1.4 GB each: .ci/run sets
+# it, as it sets CARGO_TARGET_DIR. Everything below uses the resolved path, so the venvs' scripts
+# name a path that outlives the clone.
+if [ -n "${BC3_DEPS_DIR:-}" ] && [ ! -e "$root/.deps" ] && [ ! -L "$root/.deps" ]; then
+  mkdir -p "$BC3_DEPS_DIR"
+  ln -s "$(cd "$BC3_DEPS_DIR" && pwd -P)" "$root/.deps"
+fi
+deps="$(realpath -m "$root/.deps")"
 wheels="$deps/wheels"
 
 MUJOCO_VERSION=3.17.0

@@ -7,13 +7,20 @@
 # command: it builds everything from nothing (~40 min on 2 cores). Run it on a quiet machine:
 #   scripts/fresh_clone_check.sh            # keeps the clone for a look: its path is printed
 #   BC3_FRESH_KEEP=0 scripts/fresh_clone_check.sh   # removes it at the end
+#   BC3_FRESH_TARGET=/empty/dir scripts/fresh_clone_check.sh   # builds there
 set -euo pipefail
 src="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 work="$(mktemp -d "${TMPDIR:-/tmp}/bc3-fresh.XXXXXX")"
 log="$work/fresh_clone_check.log"
 git clone -q "$src" "$work/bc3"
-export CARGO_TARGET_DIR="$work/target"
-unset BC3_README_STEPS
+# BC3_FRESH_TARGET: an empty folder to build in instead of one inside $work (e.g. CI's cache
+# folder, emptied, so that the check leaves it warm).
+export CARGO_TARGET_DIR="${BC3_FRESH_TARGET:-$work/target}"
+if [ -n "$(ls -A "$CARGO_TARGET_DIR" 2>/dev/null)" ]; then
+  echo "fresh_clone_check: $CARGO_TARGET_DIR is not empty: give BC3_FRESH_TARGET an empty folder" >&2
+  exit 2
+fi
+unset BC3_README_STEPS BC3_DEPS_DIR # from nothing: no shared downloads either
 load() { cut -d' ' -f1-3 /proc/loadavg; }
 before="$(load)"
 echo "fresh_clone_check: clone in $work/bc3, empty target dir $CARGO_TARGET_DIR, load before: $before" | tee "$log"
