@@ -8,8 +8,9 @@
 //! forward + backward put those two passes at ~9% of the time. Here the Flex kernel writes the
 //! product into a fresh `f32` buffer (no zeroing, no copy) and adds the bias, with the ReLU of
 //! a hidden layer, in one pass over each piece while it is in cache, and the backward pass is
-//! one node computing the three gradients with the same copy-free batched matmul. Other backends run the default
-//! bodies, i.e. burn's own matmul and add, with the same single-node backward.
+//! one node computing the three gradients with the same copy-free batched matmul. Other
+//! backends run the default bodies, i.e. burn's own matmul and add, with the same single-node
+//! backward.
 
 // burn 0.22 deprecates burn-ndarray in favour of flex; the owner asked for both CPU backends.
 #![allow(deprecated)]
@@ -452,8 +453,8 @@ impl Operands {
 /// gemm crate on all but single rows (which therefore keep the bias-first form); the unit test
 /// `bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows` checks every
 /// preset's layer shapes against that earlier form bit for bit, for both kernels. The ReLU is
-/// burn-flex's bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0 (-0.0
-/// included) becomes +0. Selects, not conditional stores: they compile to a compare and a
+/// burn-flex's bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0
+/// (-0.0 included) becomes +0. Selects, not conditional stores: they compile to a compare and a
 /// mask per vector (a branchy form ran ~25% of a SAC update).
 fn finish_piece(piece: &mut [f32], bias: Option<&[f32]>, epilogue: Epilogue) {
     let relu = |v: f32| if v <= 0.0 { 0.0 } else { v };
@@ -560,7 +561,7 @@ mod tests {
     /// layers, at the update's batch, the BC3 target pass's K x N rows, the single row of
     /// acting and a few odd row counts, for MKL (where present) and the gemm crate, with and
     /// without the ReLU. (Without the single-row exception, the gemm crate's 1-row products
-    /// differed in ~80% of their elements: this test caught it.)
+    /// differed in up to ~60% of their elements, e.g. 155 of 256: this test caught it.)
     #[test]
     fn bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows() {
         let tasks = [(11, 3), (17, 6), (105, 8), (348, 17)];
