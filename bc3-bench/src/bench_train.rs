@@ -42,8 +42,10 @@ pub struct BenchTrainArgs {
     /// Uniform-random steps before learning (filling the buffer).
     #[arg(long, default_value_t = 1000)]
     learning_starts: u64,
-    /// Learning steps before timing (allocator and caches settle).
-    #[arg(long, default_value_t = 30)]
+    /// Learning steps before timing: the allocator, the caches and the optimiser's state settle
+    /// as in a long run (dead units' Adam moments take ~1000 steps to decay to the subnormal
+    /// range; a 30-step warm-up timed a regime that real runs leave early).
+    #[arg(long, default_value_t = 1500)]
     warmup: u64,
     /// Backend.
     #[arg(long, default_value = "flex")]

@@ -4,7 +4,9 @@
 //! Profiles of a SAC Hopper `train` put burn's Adam at ~25% of the run; this step is the same
 //! arithmetic in the same order (so the same bits as `burn::optim::Adam`, which the tests
 //! check), with the state in burn's own [`AdamState`], so checkpoints store and restore the
-//! optimiser exactly as before. Tensors that are not Flex `f32` (ndarray, GPU backends) run
+//! optimiser exactly as before. One difference: the pass runs with subnormals flushed to zero
+//! ([`crate::subnormal`]), so a moment that would be subnormal (< 1.18e-38) is 0; decaying
+//! moments of dead units otherwise made this pass a third of a SAC run. Tensors that are not Flex `f32` (ndarray, GPU backends) run
 //! burn's Adam itself. Large tensors are split across the current rayon pool's threads:
 //! element-wise, so the result does not depend on the thread count.
 
@@ -13,6 +15,7 @@ use burn::tensor::{Device, Tensor};
 use rayon::prelude::*;
 
 use crate::flex_storage::FlexF32;
+use crate::subnormal::with_subnormals_flushed;
 
 #[cfg(test)]
 thread_local! {
@@ -72,7 +75,14 @@ struct StepConstants {
 
 /// `m, v <- moments; p <- p - lr * (m * c) / (sqrt(v) + eps')` over one chunk, element by
 /// element; `first` is the step without previous moments (burn skips the `beta * 0` terms).
+/// Runs with subnormals flushed on the calling thread (each rayon worker sets its own mode).
 fn adam_chunk(k: StepConstants, first: bool, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    with_subnormals_flushed(|| adam_elements(k, first, p, g, m, v));
+}
+
+/// [`adam_chunk`]'s arithmetic, element by element.
+#[inline(always)]
+fn adam_elements(k: StepConstants, first: bool, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
     for (((p, g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
         let g = *g;
         if first {
@@ -301,5 +311,48 @@ mod tests {
         let ours = run(FusedAdam::new(1e-8).init(), &device, 3, false);
         let theirs = run(AdamConfig::new().with_epsilon(1e-8).init(), &device, 3, false);
         assert_eq!(bits(&ours), bits(&theirs));
+    }
+
+    /// A dead unit's moment decays into the subnormal range; the pass stores 0 there, and the
+    /// parameter keeps its bits (the step is far below one ulp). Fails if the flush is removed:
+    /// IEEE gives `0.9 * MIN_POSITIVE`, a subnormal.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn moments_that_would_be_subnormal_are_zero_and_the_parameter_keeps_its_bits() {
+        let k = StepConstants {
+            beta_1: 0.9,
+            beta_2: 0.999,
+            one_minus_beta_1: 0.1,
+            one_minus_beta_2: 0.001,
+            combined: 1.0,
+            epsilon: 1e-8,
+            lr: 3e-4,
+        };
+        let tiny = f32::MIN_POSITIVE;
+        // Elements: a decaying first moment (zero gradient), a gradient whose square
+        // underflows, and an ordinary element beside them.
+        let mut p = [0.25f32, -0.5, 0.75];
+        let g = [0.0f32, 1e-20, 0.01];
+        let mut m = [tiny, 0.0, 0.02];
+        let mut v = [1e-6f32, 0.0, 4e-4];
+        let (p0, m0, v0) = (p, m, v);
+        adam_chunk(k, false, &mut p, &g, &mut m, &mut v);
+        assert_eq!(
+            m[0].to_bits(),
+            0,
+            "0.9 * MIN_POSITIVE is subnormal: flushed to 0, got {:e}",
+            m[0]
+        );
+        assert_eq!(v[1].to_bits(), 0, "(1e-20)^2 * 0.001 underflows: 0, got {:e}", v[1]);
+        assert_eq!(p[0].to_bits(), p0[0].to_bits());
+        assert_eq!(p[1].to_bits(), p0[1].to_bits());
+        // The ordinary element: exactly the IEEE arithmetic.
+        let m2 = m0[2] * k.beta_1 + g[2] * k.one_minus_beta_1;
+        let v2 = v0[2] * k.beta_2 + (g[2] * g[2]) * k.one_minus_beta_2;
+        let p2 = p0[2] - (m2 * k.combined) / (v2.sqrt() + k.epsilon) * k.lr;
+        assert_eq!(
+            (m[2].to_bits(), v[2].to_bits(), p[2].to_bits()),
+            (m2.to_bits(), v2.to_bits(), p2.to_bits())
+        );
     }
 }

@@ -12,6 +12,7 @@
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report.
+//! - [`subnormal`]: f32 arithmetic with subnormals flushed to zero (the fused Adam pass).
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
@@ -38,6 +39,7 @@ pub mod polyak;
 pub mod replay;
 pub mod seeding;
 pub mod stats;
+pub mod subnormal;
 pub mod take_weights;
 pub mod wrapper;
 
