@@ -6,9 +6,10 @@
 //! check), with the state in burn's own [`AdamState`], so checkpoints store and restore the
 //! optimiser exactly as before. One difference: the pass runs with subnormals flushed to zero
 //! ([`crate::subnormal`]), so a moment that would be subnormal (< 1.18e-38) is 0; decaying
-//! moments of dead units otherwise made this pass a third of a SAC run. Tensors that are not Flex `f32` (ndarray, GPU backends) run
-//! burn's Adam itself. Large tensors are split across the current rayon pool's threads:
-//! element-wise, so the result does not depend on the thread count.
+//! moments of dead units otherwise made this pass a third of a SAC run. Tensors that are not
+//! Flex `f32` (ndarray, GPU backends) run burn's Adam itself. Large tensors are split across
+//! the current rayon pool's threads: element-wise, so the result does not depend on the thread
+//! count.
 
 use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
 use burn::tensor::{Device, Tensor};
