@@ -68,6 +68,8 @@ pub fn with_subnormals_flushed<R>(f: impl FnOnce() -> R) -> R {
         let saved = read_mxcsr();
         let _restore = Restore(saved);
         write_mxcsr(saved | FLUSH_TO_ZERO | DENORMALS_ARE_ZERO);
+        // The asm orders memory accesses only: black_box makes a result held in registers
+        // exist before `_restore` drops, so the compiler cannot finish it under the old mode.
         std::hint::black_box(f())
     }
     #[cfg(not(target_arch = "x86_64"))]
