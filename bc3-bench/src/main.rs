@@ -107,6 +107,8 @@ fn main() -> Result<()> {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    // A misspelt kernel request is refused before any work (elsewhere it would count as unset).
+    bc3_core::blas::requested()?;
     match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),

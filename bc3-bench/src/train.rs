@@ -368,7 +368,7 @@ fn kernel_change(written: Option<&str>, now: &str) -> Option<String> {
         format!(
             "this checkpoint was written with the {written} kernel and resumes on the {now} one: the run goes on \
              correctly but is no longer bit-identical to one that never stopped (rounding differs); run \
-             scripts/bootstrap.sh, set BC3_MKL, or BC3_BLAS=gemm to match"
+             BC3_BLAS=mkl (MKL from scripts/bootstrap.sh or BC3_MKL) or BC3_BLAS=gemm to match"
         )
     })
 }

@@ -1,16 +1,20 @@
 //! Which f32 matrix product the fused ensemble layers use on CPU: Intel oneMKL's `cblas_sgemm`
-//! when its runtime is present (PyTorch's CPU build uses the same library), else the pure-Rust
-//! `gemm` crate that burn-flex itself uses.
+//! (PyTorch's CPU build uses the same library) or the pure-Rust `gemm` crate that burn-flex
+//! itself uses, chosen per CPU.
 //!
-//! On this project's x86 machines `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only
-//! (~86-90 GF/s on one core at the critics' shapes) while MKL's AVX-512 kernels reach ~130-150:
-//! the critic ensemble's products are most of an update, so this decides whether bc3 keeps up
-//! with PyTorch. MKL is loaded at run time (no link-time dependency: a build without it works
+//! `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only. On an Intel Xeon with AVX-512 that
+//! is ~86-90 GF/s on one core at the critics' shapes, where MKL's AVX-512 kernels reach
+//! ~130-150, and BC3 updates ran 1.4-1.6x faster with MKL. On an AMD EPYC (Zen 3, AVX2 only)
+//! both kernels run near the core's FMA peak (~92 GF/s) and the gemm crate's whole updates are
+//! ~10-20% faster (`bench update`, 2026-12-17). So by default MKL is used where it is loaded
+//! and the CPU has AVX-512, the gemm crate elsewhere; `BC3_BLAS=mkl` or `BC3_BLAS=gemm` picks
+//! one. MKL is loaded at run time (no link-time dependency: a build without it works
 //! everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from `.deps/mkl/lib`, where
-//! `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. `BC3_BLAS=gemm` turns
-//! it off. MKL runs sequentially (bc3 cuts each batched product's rows into one range per
-//! thread of its own rayon pool, see `ensemble_op`) in strict conditional-numerical-reproducibility mode, so the same run gives the
-//! same bits whatever the buffers' alignment; it is not used where that mode cannot be set.
+//! `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. MKL runs sequentially
+//! (bc3 cuts each batched product's rows into one range per thread of its own rayon pool, see
+//! `ensemble_op`) in strict conditional-numerical-reproducibility mode, so the same run gives
+//! the same bits whatever the buffers' alignment; it is not used where that mode cannot be set.
+//! The two kernels round differently: a run's `summary.json` and checkpoints record which ran.
 
 use std::cell::Cell;
 use std::path::PathBuf;
@@ -152,11 +156,77 @@ fn operand(rows: usize, cols: usize, rs: isize, cs: isize) -> Option<(i32, usize
     }
 }
 
+/// A matrix-product kernel.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Kernel {
+    /// Intel oneMKL's `cblas_sgemm`, loaded at run time.
+    Mkl,
+    /// The pure-Rust `gemm` crate (burn-flex's own).
+    Gemm,
+}
+
+impl Kernel {
+    /// The name recorded in checkpoints and summaries (`MKL`, `gemm crate`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Mkl => "MKL",
+            Kernel::Gemm => "gemm crate",
+        }
+    }
+}
+
+/// A `BC3_BLAS` value that names no kernel.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "BC3_BLAS={0:?} names no matrix-product kernel: use BC3_BLAS=mkl, BC3_BLAS=gemm, or unset it (MKL on CPUs with AVX-512, the gemm crate elsewhere)"
+)]
+pub struct UnknownKernel(pub String);
+
+/// The kernel a `BC3_BLAS` value asks for: `None` (unset or empty) for the per-CPU default.
+pub fn parse_request(value: Option<&str>) -> Result<Option<Kernel>, UnknownKernel> {
+    match value.map(str::trim) {
+        None | Some("") => Ok(None),
+        Some(v) if v.eq_ignore_ascii_case("mkl") => Ok(Some(Kernel::Mkl)),
+        Some(v) if v.eq_ignore_ascii_case("gemm") => Ok(Some(Kernel::Gemm)),
+        Some(v) => Err(UnknownKernel(v.to_owned())),
+    }
+}
+
+/// The kernel `BC3_BLAS` asks for (`None`: the per-CPU default). The CLI calls this first, so
+/// that a misspelt value is refused before a run starts; elsewhere a bad value counts as unset.
+pub fn requested() -> Result<Option<Kernel>, UnknownKernel> {
+    parse_request(std::env::var("BC3_BLAS").ok().as_deref())
+}
+
+/// Whether this CPU runs MKL's AVX-512 kernels, the ones that beat the gemm crate (which has
+/// AVX2/FMA kernels only on stable Rust). Without AVX-512 the two are at the same FMA peak, and
+/// the gemm crate's updates were the faster (see the module doc).
+pub fn cpu_has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The default rule: MKL where it is loaded and the CPU has AVX-512, else the gemm crate.
+pub fn auto_kernel(mkl_loaded: bool, avx512: bool) -> Kernel {
+    if mkl_loaded && avx512 {
+        Kernel::Mkl
+    } else {
+        Kernel::Gemm
+    }
+}
+
 /// The MKL runtime, loaded on first use; `None` when absent or turned off (`BC3_BLAS=gemm`).
+/// Loaded is not in use: [`active`] says which kernel a thread's products run.
 pub fn mkl() -> Option<&'static Mkl> {
     static MKL: OnceLock<Option<Mkl>> = OnceLock::new();
     MKL.get_or_init(|| {
-        if std::env::var("BC3_BLAS").is_ok_and(|v| v == "gemm") {
+        if matches!(requested(), Ok(Some(Kernel::Gemm))) {
             return None;
         }
         let path = std::env::var_os("BC3_MKL").map_or_else(|| PathBuf::from(BOOTSTRAP_MKL), PathBuf::from);
@@ -174,41 +244,76 @@ pub fn mkl() -> Option<&'static Mkl> {
     .as_ref()
 }
 
+/// The kernel products use unless a thread overrides it ([`with_kernel`]): `BC3_BLAS`'s, else
+/// [`auto_kernel`] for this CPU. MKL asked for but not loaded falls back to the gemm crate
+/// (runs print [`missing_mkl_warning`]). MKL is only loaded where it may be used.
+pub fn default_kernel() -> Kernel {
+    static DEFAULT: OnceLock<Kernel> = OnceLock::new();
+    *DEFAULT.get_or_init(|| match requested() {
+        Ok(Some(Kernel::Gemm)) => Kernel::Gemm,
+        Ok(Some(Kernel::Mkl)) if mkl().is_some() => Kernel::Mkl,
+        Ok(Some(Kernel::Mkl)) => Kernel::Gemm,
+        Ok(None) | Err(_) => {
+            let avx512 = cpu_has_avx512();
+            auto_kernel(avx512 && mkl().is_some(), avx512)
+        }
+    })
+}
+
 thread_local! {
-    /// Set inside [`without_mkl`]: this thread's products use the gemm crate.
-    static GEMM_ONLY: Cell<bool> = const { Cell::new(false) };
+    /// Set inside [`with_kernel`]: the kernel this thread's products use instead of the default.
+    static OVERRIDE: Cell<Option<Kernel>> = const { Cell::new(None) };
 }
 
-/// The MKL this thread's products use now: [`mkl`] unless inside [`without_mkl`].
+/// The MKL this thread's products use now (`None`: the gemm crate): [`default_kernel`] unless
+/// inside [`with_kernel`].
 pub fn active() -> Option<&'static Mkl> {
-    if GEMM_ONLY.get() { None } else { mkl() }
+    match OVERRIDE.get().unwrap_or_else(default_kernel) {
+        Kernel::Mkl => mkl(),
+        Kernel::Gemm => None,
+    }
 }
 
-/// Runs `f` with MKL turned off on this thread, for side-by-side comparisons and for testing
-/// the pure-Rust fallback in a process that has MKL.
-pub fn without_mkl<T>(f: impl FnOnce() -> T) -> T {
-    struct Restore(bool);
+/// Runs `f` with this thread's products on `kernel` (MKL only where it is loaded), for
+/// side-by-side comparisons and for testing both kernels in one process. The choice is per
+/// thread: call it inside a rayon pool's `install`, where the products are issued.
+pub fn with_kernel<T>(kernel: Kernel, f: impl FnOnce() -> T) -> T {
+    struct Restore(Option<Kernel>);
     impl Drop for Restore {
         fn drop(&mut self) {
-            GEMM_ONLY.set(self.0);
+            OVERRIDE.set(self.0);
         }
     }
-    let _restore = Restore(GEMM_ONLY.replace(true));
+    let _restore = Restore(OVERRIDE.replace(Some(kernel)));
     f()
 }
 
-/// Why MKL is not in use when nobody asked for that (`BC3_BLAS=gemm` not set), with the fix;
-/// `None` when MKL is loaded or turned off on purpose. Runs print it: a binary moved away from
+/// [`with_kernel`] with the gemm crate.
+pub fn without_mkl<T>(f: impl FnOnce() -> T) -> T {
+    with_kernel(Kernel::Gemm, f)
+}
+
+/// [`with_kernel`] with MKL (the gemm crate where MKL is not loaded).
+pub fn with_mkl<T>(f: impl FnOnce() -> T) -> T {
+    with_kernel(Kernel::Mkl, f)
+}
+
+/// Why MKL is not in use where it should be (asked for with `BC3_BLAS=mkl`, or the default on a
+/// CPU with AVX-512), with the fix; `None` otherwise. Runs print it: a binary moved away from
 /// its checkout (the bootstrap's MKL path is compiled in) would otherwise switch kernels
 /// silently, and a run resumed on another kernel is not bit-identical.
 pub fn missing_mkl_warning() -> Option<String> {
-    if mkl().is_some() || std::env::var("BC3_BLAS").is_ok_and(|v| v == "gemm") {
+    let wanted = match requested() {
+        Ok(Some(kernel)) => kernel == Kernel::Mkl,
+        Ok(None) | Err(_) => cpu_has_avx512(),
+    };
+    if !wanted || mkl().is_some() {
         return None;
     }
     let path = std::env::var_os("BC3_MKL").map_or_else(|| PathBuf::from(BOOTSTRAP_MKL), PathBuf::from);
     Some(format!(
-        "MKL not loaded (looked for {}): matrix products use the gemm crate, slower and rounded \
-         differently (a run resumed on the other kernel is not bit-identical); run scripts/bootstrap.sh \
+        "MKL not loaded (looked for {}): matrix products use the gemm crate, slower on this CPU and \
+         rounded differently (a run resumed on the other kernel is not bit-identical); run scripts/bootstrap.sh \
          or set BC3_MKL=/path/to/libmkl_rt.so.3 (BC3_BLAS=gemm silences this)",
         path.display()
     ))
@@ -222,11 +327,15 @@ pub const MKL_CBWR: &str = "CBWR AUTO + STRICT (bit-identical on one CPU model; 
 /// The kernel's short name, recorded in checkpoints: a run resumed under another kernel is
 /// not bit-identical to one that never stopped.
 pub fn kernel() -> &'static str {
-    if active().is_some() { "MKL" } else { "gemm crate" }
+    if active().is_some() {
+        Kernel::Mkl.name()
+    } else {
+        Kernel::Gemm.name()
+    }
 }
 
-/// One line naming the matrix-product library in use, for benchmark and run headers and
-/// `summary.json`.
+/// One line naming the matrix-product library in use and why, for benchmark and run headers
+/// and `summary.json`.
 pub fn describe() -> String {
     match active() {
         Some(m) => format!(
@@ -234,7 +343,16 @@ pub fn describe() -> String {
             m.version,
             m.path.display()
         ),
-        None => "gemm crate (pure Rust; MKL not found or BC3_BLAS=gemm)".to_owned(),
+        None => {
+            let why = match (OVERRIDE.get(), requested()) {
+                (Some(_), _) => "chosen for this thread",
+                (None, Ok(Some(Kernel::Gemm))) => "BC3_BLAS=gemm",
+                (None, Ok(Some(Kernel::Mkl))) => "BC3_BLAS=mkl, but MKL did not load",
+                (None, _) if cpu_has_avx512() => "MKL not found",
+                (None, _) => "the default on a CPU without AVX-512, where it is faster than MKL; BC3_BLAS=mkl for MKL",
+            };
+            format!("gemm crate (pure Rust; {why})")
+        }
     }
 }
 
@@ -321,8 +439,40 @@ mod tests {
             }
         }
         assert!(without_mkl(|| active().is_none()));
-        assert!(active().is_some(), "without_mkl restores MKL afterwards");
-        assert_eq!(kernel(), "MKL");
+        assert!(with_mkl(|| without_mkl(|| active().is_none()) && active().is_some()));
+        assert_eq!(with_mkl(kernel), "MKL");
+        assert_eq!(without_mkl(kernel), "gemm crate");
+        let default = default_kernel();
+        assert_eq!(kernel(), default.name(), "outside with_kernel, the default runs");
+        if matches!(requested(), Ok(None)) {
+            assert_eq!(
+                default,
+                auto_kernel(true, cpu_has_avx512()),
+                "MKL is loaded: the CPU decides"
+            );
+        }
+    }
+
+    #[test]
+    fn the_kernel_request_is_parsed_and_a_bad_one_names_the_fix() {
+        assert_eq!(parse_request(None).unwrap(), None);
+        assert_eq!(parse_request(Some("")).unwrap(), None);
+        assert_eq!(parse_request(Some("mkl")).unwrap(), Some(Kernel::Mkl));
+        assert_eq!(parse_request(Some(" MKL ")).unwrap(), Some(Kernel::Mkl));
+        assert_eq!(parse_request(Some("gemm")).unwrap(), Some(Kernel::Gemm));
+        let err = parse_request(Some("openblas")).unwrap_err().to_string();
+        assert!(
+            err.contains("\"openblas\"") && err.contains("BC3_BLAS=mkl") && err.contains("BC3_BLAS=gemm"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn mkl_is_the_default_only_where_it_is_loaded_and_the_cpu_has_avx512() {
+        assert_eq!(auto_kernel(true, true), Kernel::Mkl);
+        assert_eq!(auto_kernel(true, false), Kernel::Gemm);
+        assert_eq!(auto_kernel(false, true), Kernel::Gemm);
+        assert_eq!(auto_kernel(false, false), Kernel::Gemm);
     }
 
     #[test]

@@ -289,7 +289,7 @@ fn flex_batched_matmul(
         mnk: [m, n, k],
         bias: bias_rows.as_ref().map(|b| b.as_ptr() as usize),
         epilogue,
-        // Chosen on the calling thread (where `blas::without_mkl` may be in force) for all.
+        // Chosen on the calling thread (where `blas::with_kernel` may be in force) for all.
         mkl: crate::blas::active(),
     };
     // Coarse-grained threads: the batch's `batch * m` output rows are cut into one contiguous
@@ -447,12 +447,15 @@ impl Operands {
 /// The output pass of one piece (`count` rows of `n`, just written by the kernel): its
 /// member's bias row added to every row, then the epilogue, while the piece is in cache.
 ///
-/// The sum is `product + bias`, the same single rounding as the kernel's accumulation onto
-/// bias rows (`bias + product`, beta 1) that this pass replaced, as long as the kernel sums
-/// the whole depth `k` before it touches the destination. MKL does on every shape tested, the
-/// gemm crate on all but single rows (which therefore keep the bias-first form); the unit test
-/// `bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows` checks every
-/// preset's layer shapes against that earlier form bit for bit, for both kernels. The ReLU is
+/// The sum is `product + bias`, rounded once after the kernel's whole product. The form this
+/// pass replaced (rows filled with the bias, the kernel accumulating onto them at beta 1) gives
+/// the same bits only where the kernel sums the whole depth `k` before it touches the
+/// destination: the gemm crate does on all but single rows (which therefore keep the
+/// bias-first form), and so does MKL's AVX-512 path on the Intel machines this was first
+/// measured on; MKL's AVX2 path on AMD Zen 3 does not (17% of the elements differ, by a
+/// rounding). Bits are therefore per CPU model, as MKL's are anyway; the unit test
+/// `the_output_pass_adds_the_bias_to_the_kernels_own_product` checks every preset's layer
+/// shapes against the product and bias composed separately, for both kernels. The ReLU is
 /// burn-flex's bit for bit: NaN propagates (NaN <= 0 is false), every other value not above 0
 /// (-0.0 included) becomes +0. Selects, not conditional stores: they compile to a compare and a
 /// mask per vector (a branchy form ran ~25% of a SAC update).
@@ -522,19 +525,27 @@ mod tests {
         );
     }
 
-    /// `[batch, m, k] @ [batch, k, n]` (each member its own operands), contiguous, computed
-    /// the way this module did before its output pass added the bias: every output row filled
-    /// with its member's bias, the kernel accumulating onto it (beta 1), one call per member.
-    fn accumulated_onto_bias_rows(
+    /// `[batch, m, k] @ [batch, k, n] + bias` (each member its own operands), contiguous, one
+    /// kernel call per member, in one of two independent compositions: `bias_first`, every
+    /// output row filled with its member's bias and the kernel accumulating onto it (beta 1,
+    /// how this module worked before its output pass); else the kernel's product at beta 0,
+    /// then the bias added element by element.
+    fn member_products(
         x: &[f32],
         w: &[f32],
         b: &[f32],
         [batch, m, k, n]: [usize; 4],
         mkl: Option<&'static crate::blas::Mkl>,
+        bias_first: bool,
     ) -> Vec<f32> {
-        let mut out: Vec<f32> = (0..batch * m)
-            .flat_map(|r| b[(r / m) * n..(r / m + 1) * n].to_vec())
-            .collect();
+        let mut out: Vec<f32> = if bias_first {
+            (0..batch * m)
+                .flat_map(|r| b[(r / m) * n..(r / m + 1) * n].to_vec())
+                .collect()
+        } else {
+            vec![f32::NAN; batch * m * n] // beta 0: never read, every element overwritten
+        };
+        let beta = if bias_first { 1.0 } else { 0.0 };
         for i in 0..batch {
             let (a, w, c) = (
                 x[i * m * k..].as_ptr(),
@@ -543,27 +554,41 @@ mod tests {
             );
             // SAFETY: contiguous row-major operands of exactly these shapes.
             unsafe {
-                let done = mkl.is_some_and(|mkl| mkl.sgemm([m, n, k], a, [k as isize, 1], w, [n as isize, 1], 1.0, c));
+                let done = mkl.is_some_and(|mkl| mkl.sgemm([m, n, k], a, [k as isize, 1], w, [n as isize, 1], beta, c));
                 if !done {
                     let p = gemm::Parallelism::None;
                     gemm::gemm(
-                        m, n, k, c, 1, n as isize, true, a, 1, k as isize, w, 1, n as isize, 1.0, 1.0, false, false,
-                        false, p,
+                        m, n, k, c, 1, n as isize, bias_first, a, 1, k as isize, w, 1, n as isize, 1.0, 1.0, false,
+                        false, false, p,
                     );
+                }
+            }
+        }
+        if !bias_first {
+            for (r, row) in out.chunks_exact_mut(n).enumerate() {
+                for (y, &bias) in row.iter_mut().zip(&b[(r / m) * n..(r / m + 1) * n]) {
+                    *y += bias;
                 }
             }
         }
         out
     }
 
-    /// Adding the bias in the output pass (kernel at beta 0) gives the bits the kernel gave
-    /// accumulating onto bias rows, on every layer the presets run: each task's critic and actor
-    /// layers, at the update's batch, the BC3 target pass's K x N rows, the single row of
-    /// acting and a few odd row counts, for MKL (where present) and the gemm crate, with and
-    /// without the ReLU. (Without the single-row exception, the gemm crate's 1-row products
-    /// differed in up to ~60% of their elements, e.g. 155 of 256: this test caught it.)
+    /// The fused layer's output is the kernel's own product plus the bias (then the ReLU), bit
+    /// for bit, on every layer the presets run: each task's critic and actor layers, at the
+    /// update's batch, the BC3 target pass's K x N rows, the single row of acting and a few odd
+    /// row counts, for MKL (where present) and the gemm crate, with and without the ReLU. The
+    /// reference composes the two separately (one kernel call per member, then an element-wise
+    /// add), so a wrong member offset, bias row, piece boundary or epilogue fails it. Single
+    /// rows keep the bias-first form (see [`finish_piece`]). For the gemm crate, whose code is
+    /// the same on every x86-64 machine, the bias-first form must also give the same bits on
+    /// every other row count: the property that let the bias move into the output pass without
+    /// changing a run. (Without the single-row exception, the gemm crate's 1-row products
+    /// differed in up to ~60% of their elements, e.g. 155 of 256: this test caught it.) MKL's
+    /// bias-first differences are printed, not asserted: 0 on its AVX-512 path, 17% of the
+    /// elements on its AVX2 path on AMD Zen 3.
     #[test]
-    fn bias_in_the_output_pass_gives_the_bits_of_accumulating_onto_bias_rows() {
+    fn the_output_pass_adds_the_bias_to_the_kernels_own_product() {
         let tasks = [(11, 3), (17, 6), (105, 8), (348, 17)];
         let mut state = 0x9e37_79b9_7f4a_7c15_u64;
         let mut random = |len: usize| -> Vec<f32> {
@@ -601,11 +626,32 @@ mod tests {
                 .into_iter()
                 .filter(|(name, mkl)| *name == "gemm crate" || mkl.is_some())
                 .collect();
+        let relu = |v: f32| if v <= 0.0 { 0.0f32 } else { v };
+        let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+        let differing = |a: &[u32], b: &[u32]| a.iter().zip(b).filter(|(x, y)| x != y).count();
         let mut checked = 0;
         for &(kernel, mkl) in &kernels {
+            let (mut mkl_forms_differ, mut mkl_elements) = (0, 0);
             for &[batch, m, k, n] in &shapes {
                 let (x, w, b) = (random(batch * m * k), random(batch * k * n), random(batch * n));
-                let reference = accumulated_onto_bias_rows(&x, &w, &b, [batch, m, k, n], mkl);
+                let bias_first = member_products(&x, &w, &b, [batch, m, k, n], mkl, true);
+                let bias_after = member_products(&x, &w, &b, [batch, m, k, n], mkl, false);
+                let reference = if m == 1 { &bias_first } else { &bias_after };
+                if m > 1 {
+                    let forms_differ = differing(&bits(&bias_first), &bits(&bias_after));
+                    if mkl.is_some() {
+                        mkl_forms_differ += forms_differ;
+                        mkl_elements += bias_after.len();
+                    } else {
+                        assert_eq!(
+                            forms_differ,
+                            0,
+                            "gemm crate, [K, N, in, out] = {:?}: bias-first and bias-after differ in {forms_differ} of {}",
+                            [batch, m, k, n],
+                            bias_after.len()
+                        );
+                    }
+                }
                 let tensor = |data: &[f32], shape: [usize; 3]| {
                     FloatTensor::<Flex>::from_data(TensorData::new(data.to_vec(), Shape::new(shape)))
                 };
@@ -617,32 +663,29 @@ mod tests {
                 for epilogue in [Epilogue::None, Epilogue::Relu] {
                     let run = || flex_batched_matmul(&xt, &wt, Some(&bt), epilogue).expect("an f32 rank-3 product");
                     let got = if mkl.is_some() {
-                        run()
+                        crate::blas::with_mkl(run)
                     } else {
                         crate::blas::without_mkl(run)
                     };
-                    let expected: Vec<u32> = reference
-                        .iter()
-                        .map(|&v| {
-                            let v = if epilogue == Epilogue::Relu && v <= 0.0 {
-                                0.0f32
-                            } else {
-                                v
-                            };
-                            v.to_bits()
-                        })
-                        .collect();
-                    let got: Vec<u32> = got.storage::<f32>().iter().map(|v| v.to_bits()).collect();
-                    let differ = got.iter().zip(&expected).filter(|(g, e)| g != e).count();
+                    let expected: Vec<f32> = match epilogue {
+                        Epilogue::Relu => reference.iter().map(|&v| relu(v)).collect(),
+                        Epilogue::None => reference.clone(),
+                    };
+                    let differ = differing(&bits(got.storage::<f32>()), &bits(&expected));
                     assert_eq!(
                         differ,
                         0,
                         "{kernel}, [K, N, in, out] = {:?}, {epilogue:?}: {differ} of {} elements differ",
                         [batch, m, k, n],
-                        got.len()
+                        expected.len()
                     );
                     checked += 1;
                 }
+            }
+            if mkl.is_some() {
+                eprintln!(
+                    "MKL: bias-first and bias-after forms differ in {mkl_forms_differ} of {mkl_elements} elements"
+                );
             }
         }
         assert!(checked >= 2 * shapes.len(), "checked {checked}");

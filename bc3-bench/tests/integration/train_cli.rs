@@ -196,30 +196,43 @@ fn set_overrides_are_validated_and_eval_reads_the_checkpoint() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// Without MKL (here: pointed at a missing file) a run says so and how to fix it, instead of
-/// silently switching to the other kernel; `BC3_BLAS=gemm` (a deliberate choice) is quiet.
+/// MKL asked for (`BC3_BLAS=mkl`) but missing (here: pointed at a missing file): the run says
+/// so and how to fix it, instead of silently switching to the other kernel; `BC3_BLAS=gemm` (a
+/// deliberate choice) is quiet; a `BC3_BLAS` that names no kernel is refused before the run
+/// starts, naming the valid values.
 #[test]
 fn a_missing_mkl_is_reported_with_the_fix() {
     let dir = scratch("nomkl");
     let cfg = config(&dir, 400, 400);
-    let run = |env: (&str, &str), name: &str| {
+    let run = |env: &[(&str, &str)], name: &str| {
         bc3_bench()
             .arg("train")
             .arg(&cfg)
             .args(["--rerun", "off", "--quiet", "--name", name, "--out"])
             .arg(dir.join("runs"))
-            .env(env.0, env.1)
+            .envs(env.iter().copied())
             .output()
             .unwrap()
     };
-    let o = run(("BC3_MKL", "/nonexistent/libmkl_rt.so.3"), "a");
+    let o = run(&[("BC3_MKL", "/nonexistent/libmkl_rt.so.3"), ("BC3_BLAS", "mkl")], "a");
     assert!(o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("MKL not loaded (looked for /nonexistent/libmkl_rt.so.3)") && err.contains("BC3_MKL="),
         "{err}"
     );
-    let o = run(("BC3_BLAS", "gemm"), "b");
+    let o = run(&[("BC3_BLAS", "gemm")], "b");
     assert!(o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("MKL not loaded"));
+    let o = run(&[("BC3_BLAS", "openblas")], "c");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("BC3_BLAS=\"openblas\" names no matrix-product kernel") && err.contains("BC3_BLAS=mkl"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("runs").join("c").exists(),
+        "refused before the run directory is made"
+    );
 }

@@ -277,7 +277,7 @@ fn input_gradients_match_separate_mlps() {
 /// transposed views), against burn's own matmul + add.
 #[test]
 fn fused_affine_matches_matmul_plus_bias_on_strided_operands() {
-    fused_affine_case("");
+    bc3_core::blas::with_mkl(|| fused_affine_case(" (MKL where loaded)"));
     bc3_core::blas::without_mkl(|| fused_affine_case(" (gemm crate)"));
 }
 
@@ -361,7 +361,7 @@ fn threaded_fused_affine_is_correct_and_deterministic_per_thread_count() {
     threaded_case(true);
 }
 
-/// With `gemm`, the gemm crate instead of MKL: chosen inside the pool, since the choice is per
+/// With `gemm`, the gemm crate, else MKL (where loaded): chosen inside the pool, since the choice is per
 /// thread and the pool's workers do the products.
 fn threaded_case(gemm: bool) {
     let kernel = if gemm { " (gemm crate)" } else { "" };
@@ -382,7 +382,7 @@ fn threaded_case(gemm: bool) {
                     if gemm {
                         bc3_core::blas::without_mkl(product)
                     } else {
-                        product()
+                        bc3_core::blas::with_mkl(product)
                     }
                 })
             };
@@ -416,7 +416,7 @@ fn fused_relu_layer_is_bit_identical_to_the_separate_relu() {
                 if gemm {
                     bc3_core::blas::without_mkl(|| fused_relu_case(threads, " (gemm crate)"));
                 } else {
-                    fused_relu_case(threads, "");
+                    bc3_core::blas::with_mkl(|| fused_relu_case(threads, " (MKL where loaded)"));
                 }
             });
         }

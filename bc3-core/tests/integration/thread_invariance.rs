@@ -51,11 +51,17 @@ fn layer(x: &Tensor<3>, w: &Tensor<3>, b: &Tensor<3>, coef: &Tensor<3>) -> [Vec<
     ]
 }
 
-/// `f` on a pool of `threads`, with the gemm crate instead of MKL where `gemm` (the kernel
+/// `f` on a pool of `threads`, with the gemm crate where `gemm`, else MKL (the kernel
 /// choice is per thread, so it is made inside the pool).
 fn on_pool<T: Send>(threads: usize, gemm: bool, f: impl FnOnce() -> T + Send) -> T {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-    pool.install(|| if gemm { bc3_core::blas::without_mkl(f) } else { f() })
+    pool.install(|| {
+        if gemm {
+            bc3_core::blas::without_mkl(f)
+        } else {
+            bc3_core::blas::with_mkl(f)
+        }
+    })
 }
 
 fn check(gemm: bool) {

@@ -70,13 +70,17 @@ fn same_seed_same_run_for_every_family() {
 fn thread_counts_give_the_same_run() {
     for agent in [AgentConfig::bc3(), AgentConfig::sac()] {
         let name = agent.name.clone();
-        // The kernel is chosen per thread, so `without_mkl` goes INSIDE the pool (outside it,
+        // The kernel is chosen per thread, so `without_mkl`/`with_mkl` go INSIDE the pool (outside it,
         // the pool's workers would still use MKL and the gemm crate would go untested).
         let run = |threads: usize, gemm: bool| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
                 let go = || run_with(agent.clone(), 3, (vec![128, 128], 128), 420).unwrap();
-                if gemm { bc3_core::blas::without_mkl(go) } else { go() }
+                if gemm {
+                    bc3_core::blas::without_mkl(go)
+                } else {
+                    bc3_core::blas::with_mkl(go)
+                }
             })
         };
         for kernel in ["MKL", "gemm crate"] {
