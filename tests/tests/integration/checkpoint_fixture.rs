@@ -1,16 +1,26 @@
 //! Checkpoints written by an earlier bc3 keep loading. `tests/fixtures/checkpoints/` holds small
-//! checkpoints committed when their format was current (format 4, 2026-12-15: SAC and BC3 on
-//! Hopper-v5 after 300 env steps, 100 of them with updates). Each is loaded by today's code,
-//! resumed, and must continue exactly as a run from the same start that never stopped: a format
-//! change that does not migrate the previous format, or a change to the training arithmetic,
-//! fails here.
+//! checkpoints committed when their format was current (format 4: SAC and BC3 on Hopper-v5 after
+//! 300 env steps, 100 of them with updates), one pair per matrix-product kernel:
+//! `*-format4.bc3` written with MKL on an Intel Xeon with AVX-512 (2026-12-15), and
+//! `*-format4-gemm.bc3` written with the gemm crate (2026-12-17). Each is loaded by today's code,
+//! resumed under the kernel that wrote it, and must continue exactly as a run from the same start
+//! that never stopped: a format change that does not migrate the previous format, or a change to
+//! the training arithmetic, fails here.
 //!
-//! To add the fixture of a new format (never replace an old one): `BC3_WRITE_FIXTURES=1 cargo
-//! test --release --workspace --test checkpoint_fixture`, then commit the new file.
+//! Bits are per kernel and CPU code path. The gemm crate runs the same AVX2/FMA code on every
+//! x86-64 with FMA, so its fixtures are compared bit for bit everywhere (they were written on an
+//! AMD Zen 3; an Intel machine is expected to match, and has not been tried). MKL picks its code
+//! path by CPU: its fixtures are compared bit for bit on CPUs with AVX-512 (the path that wrote
+//! them), and elsewhere every logged number to a relative [`REL`], 40x the rounding seen there.
+//!
+//! To add the fixture of a new format or kernel (never replace an old one):
+//! `BC3_WRITE_FIXTURES=1 cargo test --release --workspace --test integration checkpoint_fixture`,
+//! then commit the new files.
 
 use std::path::PathBuf;
 
 use bc3_agents::{Agent, AgentBuilder, AgentConfig, Checkpoint, Event, MemorySink, Trainer, TrainerConfig};
+use bc3_core::blas::{Kernel, with_kernel};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
@@ -18,10 +28,76 @@ use bc3_envs::{EnvOptions, make};
 const AT: u64 = 300;
 const MORE: u64 = 60;
 const AGENT_SEED: u64 = 5;
+/// How far a logged number may move on another CPU code path: 2.3e-7 was the worst seen (MKL's
+/// fixtures on an AMD Zen 3, 2026-12-17), so this leaves a 40x margin.
+const REL: f64 = 1e-5;
 const ENV: &str = "Hopper-v5";
 
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/checkpoints/{name}-hopper-format4.bc3"))
+/// The committed fixture of preset `name` written with `kernel`.
+fn fixture(name: &str, kernel: Kernel) -> PathBuf {
+    let suffix = match kernel {
+        Kernel::Mkl => "",
+        Kernel::Gemm => "-gemm",
+    };
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/checkpoints/{name}-hopper-format4{suffix}.bc3"))
+}
+
+/// Whether this machine runs `kernel` on the code path that wrote its fixtures: the gemm crate's
+/// AVX2/FMA kernels wherever FMA is present, MKL's AVX-512 path where AVX-512 is.
+fn same_code_path(kernel: Kernel) -> bool {
+    match kernel {
+        Kernel::Gemm => cpu_has_fma(),
+        Kernel::Mkl => bc3_core::blas::cpu_has_avx512(),
+    }
+}
+
+fn cpu_has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `a` and `b` (Debug renderings of one event) agree in everything but their numbers, integers
+/// exactly and every other number to a relative `rel` (absolute below 1e-6); the worst relative
+/// difference, or why not.
+fn numbers_close(a: &str, b: &str, rel: f64) -> Result<f64, String> {
+    let numeric = |c: char| c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E');
+    let runs = |s: &str| {
+        let mut out: Vec<(bool, String)> = Vec::new();
+        for c in s.chars() {
+            match out.last_mut() {
+                Some((kind, run)) if *kind == numeric(c) => run.push(c),
+                _ => out.push((numeric(c), c.to_string())),
+            }
+        }
+        out
+    };
+    let (ra, rb) = (runs(a), runs(b));
+    if ra.len() != rb.len() {
+        return Err("different shapes".into());
+    }
+    let mut worst = 0.0f64;
+    for ((_, x), (_, y)) in ra.iter().zip(&rb) {
+        let integer = |t: &str| !t.contains(['.', 'e', 'E']);
+        match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(_), Ok(_)) if integer(x) && integer(y) && x != y => return Err(format!("{x} vs {y}")),
+            (Ok(p), Ok(q)) => {
+                let d = (p - q).abs() / p.abs().max(q.abs()).max(1e-6);
+                worst = worst.max(d);
+                if d > rel {
+                    return Err(format!("{x} vs {y}: relative {d:.2e}"));
+                }
+            }
+            _ if x == y => {}
+            _ => return Err(format!("'{x}' vs '{y}'")),
+        }
+    }
+    Ok(worst)
 }
 
 /// The fixtures' run: small networks so the files stay small, bias states kept (the buffer's
@@ -64,10 +140,23 @@ fn learning(sink: MemorySink) -> Vec<Event> {
         .collect()
 }
 
-fn check(preset: AgentConfig) {
+fn check(preset: AgentConfig, kernel: Kernel) {
+    if kernel == Kernel::Mkl && bc3_core::blas::mkl().is_none() {
+        assert!(
+            std::env::var("BC3_REQUIRE_MKL").is_err(),
+            "BC3_REQUIRE_MKL is set but MKL did not load"
+        );
+        eprintln!("MKL not present: skipped");
+        return;
+    }
+    with_kernel(kernel, || check_on(preset, kernel));
+}
+
+/// [`check`] on the calling thread, whose products run `kernel`.
+fn check_on(preset: AgentConfig, kernel: Kernel) {
     let name = preset.name.clone();
     let (agent_config, trainer_config) = configs(preset);
-    let path = fixture(&name);
+    let path = fixture(&name, kernel);
     if std::env::var_os("BC3_WRITE_FIXTURES").is_some() && !path.exists() {
         let (mut a, mut env, mut eval_env) = build(&agent_config);
         let mut t = Trainer::new(trainer_config.clone(), a.as_mut(), env.as_mut(), eval_env.as_mut());
@@ -88,6 +177,12 @@ fn check(preset: AgentConfig) {
         checkpoint.agent.config, agent_config,
         "{name}: the fixture's agent config"
     );
+    // The MKL fixtures predate the checkpoint's kernel field (they were written with MKL).
+    assert_eq!(
+        checkpoint.kernel.as_deref().unwrap_or(Kernel::Mkl.name()),
+        kernel.name(),
+        "{name}: the kernel that wrote the fixture"
+    );
 
     // The same run, never stopped.
     let (mut a, mut env, mut eval_env) = build(&agent_config);
@@ -106,20 +201,68 @@ fn check(preset: AgentConfig) {
 
     assert!(straight.len() as u64 >= MORE, "{name}: {} events", straight.len());
     assert_eq!(straight.len(), resumed.len(), "{name}: event counts");
+    let exact = same_code_path(kernel);
+    let mut worst = 0.0f64;
     for (i, (s, r)) in straight.iter().zip(&resumed).enumerate() {
-        assert_eq!(
-            s, r,
-            "{name}: event {i} after the fixture's step differs from the straight run"
+        if exact {
+            assert_eq!(
+                s,
+                r,
+                "{name} ({}): event {i} after the fixture's step differs from the straight run",
+                kernel.name()
+            );
+        } else {
+            let d = numbers_close(&format!("{s:?}"), &format!("{r:?}"), REL).unwrap_or_else(|e| {
+                panic!(
+                    "{name} ({}, another CPU code path): event {i} differs beyond rounding: {e}\n{s:?}\n{r:?}",
+                    kernel.name()
+                )
+            });
+            worst = worst.max(d);
+        }
+    }
+    if !exact {
+        eprintln!(
+            "{name} ({}): not this fixture's CPU code path: compared to a relative {REL:e}, worst {worst:.2e}",
+            kernel.name()
         );
     }
 }
 
 #[test]
 fn the_format_4_sac_fixture_resumes_bit_exactly() {
-    check(AgentConfig::sac());
+    check(AgentConfig::sac(), Kernel::Mkl);
 }
 
 #[test]
 fn the_format_4_bc3_fixture_resumes_bit_exactly() {
-    check(AgentConfig::bc3());
+    check(AgentConfig::bc3(), Kernel::Mkl);
+}
+
+#[test]
+fn the_format_4_sac_gemm_fixture_resumes_bit_exactly() {
+    check(AgentConfig::sac(), Kernel::Gemm);
+}
+
+#[test]
+fn the_format_4_bc3_gemm_fixture_resumes_bit_exactly() {
+    check(AgentConfig::bc3(), Kernel::Gemm);
+}
+
+#[test]
+fn numbers_are_compared_to_a_tolerance_and_everything_else_exactly() {
+    let a = "Update { step: 301, metrics: M { loss: 0.28677921295166015, q: Some(-2.5e-3) } }";
+    assert!(numbers_close(a, a, 0.0).is_ok_and(|d| d == 0.0));
+    let b = "Update { step: 301, metrics: M { loss: 0.28677923, q: Some(-2.5e-3) } }";
+    assert!(numbers_close(a, b, 1e-4).is_ok());
+    assert!(numbers_close(a, b, 1e-9).is_err());
+    let e = "Update { step: 301, metrics: M { loss: 0.28677921295166015, q: Some(-2.5e-3) } } 100001";
+    assert!(
+        numbers_close(&format!("{a} 100000"), e, 1e-4).is_err(),
+        "integers exactly"
+    );
+    let c = "Update { step: 302, metrics: M { loss: 0.28677921295166015, q: Some(-2.5e-3) } }";
+    assert!(numbers_close(a, c, 1e-4).is_err(), "an integer off by one");
+    let d = "Update { step: 301, metrics: M { loss: 0.28677921295166015, q: None } }";
+    assert!(numbers_close(a, d, 1e-4).is_err(), "a field's shape");
 }
