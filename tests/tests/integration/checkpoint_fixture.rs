@@ -230,12 +230,12 @@ fn check_on(preset: AgentConfig, kernel: Kernel) {
 }
 
 #[test]
-fn the_format_4_sac_fixture_resumes_bit_exactly() {
+fn the_format_4_sac_mkl_fixture_resumes_exactly_on_its_code_path() {
     check(AgentConfig::sac(), Kernel::Mkl);
 }
 
 #[test]
-fn the_format_4_bc3_fixture_resumes_bit_exactly() {
+fn the_format_4_bc3_mkl_fixture_resumes_exactly_on_its_code_path() {
     check(AgentConfig::bc3(), Kernel::Mkl);
 }
 
