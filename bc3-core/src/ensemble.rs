@@ -6,7 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::activation::Activation;
-use crate::ensemble_op::ensemble_affine_then;
+use crate::ensemble_op::{ensemble_affine_cat_then, ensemble_affine_then};
 use crate::take_weights::TakeWeights;
 
 /// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.
@@ -170,15 +170,6 @@ impl CriticEnsembleConfig {
     }
 }
 
-/// `[B, N, obs] ++ [B, N, act] -> [B, N, obs + act]`, joined as rows of 2-D matrices: burn-ndarray
-/// concatenates a rank-3 last axis through a strided copy plus a relayout (~14% of the stacked
-/// critic's forward + backward at Humanoid width in perf); on flex both forms are one copy.
-fn cat_features(obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
-    let [b, n, od] = obs.dims();
-    let ad = act.dims()[2];
-    Tensor::cat(vec![obs.reshape([b * n, od]), act.reshape([b * n, ad])], 1).reshape([b, n, od + ad])
-}
-
 /// K Q-networks `Q_k(s, a)` as one stacked-weight module.
 #[derive(Module, Debug)]
 pub struct CriticEnsemble {
@@ -209,11 +200,15 @@ impl CriticEnsemble {
         (i + 1 < self.layers.len()).then_some(self.activation)
     }
 
-    /// Every layer on `x` `[K or 1, N, obs + act]` (1: one batch shared by all members),
-    /// returning `[K, N]`.
-    fn layers_on(&self, mut h: Tensor<3>) -> Tensor<2> {
-        for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward_then(h, self.act_after(i));
+    /// Every layer on the input `[obs | act]`, given as its two blocks `obs [K or 1, N, obs_dim]`
+    /// and `act [K or 1, N, act_dim]` (1: one batch shared by all members), returning `[K, N]`.
+    /// The first layer keeps the blocks apart in its backward pass (see
+    /// [`ensemble_affine_cat_then`]): the actor step needs the action's gradient alone.
+    fn layers_on(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<2> {
+        let (first, rest) = self.layers.split_first().expect("an ensemble has an input layer");
+        let mut h = ensemble_affine_cat_then(obs, act, first.weight.val(), first.bias.val(), self.act_after(0));
+        for (i, layer) in rest.iter().enumerate() {
+            h = layer.forward_then(h, self.act_after(i + 1));
         }
         h.squeeze_dim::<2>(2)
     }
@@ -221,23 +216,22 @@ impl CriticEnsemble {
     /// (a) Per-member batches: member k evaluates `(obs[k], act[k])`.
     /// obs `[K, N, obs_dim]`, act `[K, N, act_dim]` -> `[K, N]`.
     pub fn forward(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<2> {
-        self.layers_on(cat_features(obs, act))
+        self.layers_on(obs, act)
     }
 
     /// (b) One shared batch for all members.
     /// obs `[N, obs_dim]`, act `[N, act_dim]` -> `[K, N]`.
     pub fn forward_shared(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
-        self.layers_on(Tensor::cat(vec![obs, act], 1).unsqueeze::<3>())
+        self.layers_on(obs.unsqueeze::<3>(), act.unsqueeze::<3>())
     }
 
     /// (c) All K members on all K*N samples of K per-member batches (BC3's target: every target
     /// critic on every member's next states). obs `[B, N, obs_dim]`, act `[B, N, act_dim]` ->
     /// `[K, B, N]` (member, batch, sample).
     pub fn forward_all(&self, obs: Tensor<3>, act: Tensor<3>) -> Tensor<3> {
-        let [b, n, _] = obs.dims();
-        let x = cat_features(obs, act);
-        let d = x.dims()[2];
-        let q = self.layers_on(x.reshape([1, b * n, d]));
+        let [b, n, od] = obs.dims();
+        let ad = act.dims()[2];
+        let q = self.layers_on(obs.reshape([1, b * n, od]), act.reshape([1, b * n, ad]));
         q.reshape([self.members(), b, n])
     }
 }

@@ -25,7 +25,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::{ActivationOps, FloatTensorOps};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
-use burn::tensor::{DType, Device, Shape, Tensor, TensorData};
+use burn::tensor::{DType, Device, Shape, Slice, Tensor, TensorData};
 use rayon::prelude::*;
 
 use crate::activation::Activation;
@@ -47,11 +47,61 @@ pub trait EnsembleOps: Backend {
         Self::relu(Self::ensemble_affine(x, w, b))
     }
 
+    /// `act([x0 | x1] @ w + b)` (`relu`: with its ReLU) on an input given as two column blocks,
+    /// `x0 [Bx, N, in0]` and `x1 [Bx, N, in1]`: a critic's first layer on (observation,
+    /// action). The blocks are joined here, so that the backward pass computes the input
+    /// gradient only for the columns of a block that needs one (the actor step's action: at
+    /// Humanoid shapes the observation's 348 columns are 95% of that product).
+    fn ensemble_affine_cat(
+        x0: FloatTensor<Self>,
+        x1: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        relu: bool,
+    ) -> FloatTensor<Self> {
+        affine_then::<Self>(join_columns::<Self>(x0, x1), w, b, relu)
+    }
+
     /// Batched matmul `[Ba, M, K] @ [Bb, K, N] -> [max(Ba, Bb), M, N]` (a batch of 1 broadcasts),
     /// the product the backward pass needs, without autodiff.
     fn ensemble_matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
         Self::float_matmul(lhs, rhs)
     }
+
+    /// Columns `from..to` of `lhs @ rhs` (shapes of [`EnsembleOps::ensemble_matmul`]), with the
+    /// bits they have in the full product. A backend computes the narrower product
+    /// `lhs @ rhs[.., from..to]` only where its kernel is known to round those columns the same;
+    /// by default they are sliced from the full product.
+    fn ensemble_matmul_columns(
+        lhs: FloatTensor<Self>,
+        rhs: FloatTensor<Self>,
+        from: usize,
+        to: usize,
+    ) -> FloatTensor<Self> {
+        columns_of_full_product::<Self>(lhs, rhs, from, to)
+    }
+}
+
+/// `lhs @ rhs[.., from..to]`: the product on the columns `from..to` of `rhs` alone.
+fn narrow_product<B: EnsembleOps>(lhs: FloatTensor<B>, rhs: FloatTensor<B>, from: usize, to: usize) -> FloatTensor<B> {
+    let cols = Slice::new(from as isize, Some(to as isize), 1);
+    B::ensemble_matmul(lhs, B::float_slice(rhs, &[Slice::full(), Slice::full(), cols]))
+}
+
+/// `(lhs @ rhs)[.., from..to]`: the full product, then its columns `from..to`.
+fn columns_of_full_product<B: EnsembleOps>(
+    lhs: FloatTensor<B>,
+    rhs: FloatTensor<B>,
+    from: usize,
+    to: usize,
+) -> FloatTensor<B> {
+    let width = rhs.shape()[2];
+    let full = B::ensemble_matmul(lhs, rhs);
+    if (from, to) == (0, width) {
+        return full;
+    }
+    let cols = Slice::new(from as isize, Some(to as isize), 1);
+    B::float_slice(full, &[Slice::full(), Slice::full(), cols])
 }
 
 #[cfg(feature = "ndarray")]
@@ -74,6 +124,24 @@ impl EnsembleOps for Flex {
 
     fn ensemble_matmul(lhs: FloatTensor<Self>, rhs: FloatTensor<Self>) -> FloatTensor<Self> {
         flex_batched_matmul(&lhs, &rhs, None, Epilogue::None).unwrap_or_else(|| Self::float_matmul(lhs, rhs))
+    }
+
+    /// The narrower product where the gemm crate runs both widths on the same path (see
+    /// [`gemm_columns_match_full`]). Never under MKL: on its AVX2 path, products 3-8 columns wide
+    /// round 60-90% of their elements differently from the same columns of a wider product.
+    fn ensemble_matmul_columns(
+        lhs: FloatTensor<Self>,
+        rhs: FloatTensor<Self>,
+        from: usize,
+        to: usize,
+    ) -> FloatTensor<Self> {
+        let (ls, rs) = (lhs.shape(), rhs.shape());
+        let shape = [ls[0].max(rs[0]), ls[1], ls[2]];
+        if crate::blas::active().is_none() && gemm_columns_match_full(shape, to - from, rs[2]) {
+            narrow_product::<Self>(lhs, rhs, from, to)
+        } else {
+            columns_of_full_product::<Self>(lhs, rhs, from, to)
+        }
     }
 }
 
@@ -131,6 +199,100 @@ fn affine_backward<B: Backend + EnsembleOps>(
     }
 }
 
+/// `x @ w + b`, with its ReLU where `relu`, on backend `B`.
+fn affine_then<B: EnsembleOps>(x: FloatTensor<B>, w: FloatTensor<B>, b: FloatTensor<B>, relu: bool) -> FloatTensor<B> {
+    if relu {
+        B::ensemble_affine_relu(x, w, b)
+    } else {
+        B::ensemble_affine(x, w, b)
+    }
+}
+
+/// `[Bx, N, in0] ++ [Bx, N, in1] -> [Bx, N, in0 + in1]`, joined as rows of 2-D matrices:
+/// burn-ndarray concatenates a rank-3 last axis through a strided copy plus a relayout; on Flex
+/// both forms are one copy.
+fn join_columns<B: Backend>(x0: FloatTensor<B>, x1: FloatTensor<B>) -> FloatTensor<B> {
+    let (s0, s1) = (x0.shape(), x1.shape());
+    let (rows, in0, in1) = (s0[0] * s0[1], s0[2], s1[2]);
+    let joined = B::float_cat(
+        vec![
+            B::float_reshape(x0, Shape::new([rows, in0])),
+            B::float_reshape(x1, Shape::new([rows, in1])),
+        ],
+        1,
+    );
+    B::float_reshape(joined, Shape::new([s0[0], s0[1], in0 + in1]))
+}
+
+/// The backward pass of [`EnsembleOps::ensemble_affine_cat`]: the gradients of the two input
+/// blocks, w and b from one output gradient.
+#[derive(Debug)]
+struct EnsembleAffineCatBackward<B: Backend> {
+    _backend: core::marker::PhantomData<B>,
+}
+
+/// What the joined layer's backward pass keeps from its forward pass.
+#[derive(Clone, Debug)]
+struct AffineCatState<B: Backend> {
+    /// The joined input `[Bx, N, in0 + in1]`, where w needs a gradient.
+    x: Option<FloatTensor<B>>,
+    /// `w [K, in0 + in1, out]`, where an input block needs a gradient.
+    w: Option<FloatTensor<B>>,
+    /// The first block's width `in0`.
+    in0: usize,
+    /// The inputs' batch size `Bx`: K, or 1 for a batch shared by every member.
+    x_batch: usize,
+    /// The layer's output `[K, N, out]`, where a ReLU was fused in (the mask's source).
+    relu_output: Option<FloatTensor<B>>,
+}
+
+impl<B: Backend + EnsembleOps> Backward<B, 4> for EnsembleAffineCatBackward<B> {
+    type State = AffineCatState<B>;
+
+    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let state = ops.state;
+        let mut grad = grads.consume::<B>(&ops.node); // [K, N, out]
+        if let Some(output) = state.relu_output {
+            grad = B::relu_backward(output, grad);
+        }
+        let [node_x0, node_x1, node_w, node_b] = ops.parents.map(|p| p.map(|n| n.id));
+        if let Some(node) = node_b {
+            grads.register::<B>(node, B::float_sum_dim(grad.clone(), 1));
+        }
+        if let Some(node) = node_w {
+            let x = state.x.expect("the joined input is kept for dw");
+            grads.register::<B>(node, B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone()));
+        }
+        if node_x0.is_none() && node_x1.is_none() {
+            return;
+        }
+        let w = state.w.expect("w is kept for dx");
+        let width = w.shape()[1];
+        // Only the columns of the blocks that need a gradient, `(grad @ w^T)[.., from..to]`,
+        // with the bits of the full product's columns (tested on every preset shape).
+        let (from, to) = match (node_x0.is_some(), node_x1.is_some()) {
+            (true, false) => (0, state.in0),
+            (false, true) => (state.in0, width),
+            _ => (0, width),
+        };
+        let members = grad.shape()[0];
+        let mut dx = B::ensemble_matmul_columns(grad, B::float_swap_dims(w, 1, 2), from, to); // [K, N, to - from]
+        if state.x_batch == 1 && members > 1 {
+            dx = B::float_sum_dim(dx, 0); // the shared batch collects every member's gradient
+        }
+        for (node, block) in [(node_x0, (0, state.in0)), (node_x1, (state.in0, width))] {
+            let Some(node) = node else { continue };
+            let block_grad = if block == (from, to) {
+                dx.clone()
+            } else {
+                let cols = Slice::new((block.0 - from) as isize, Some((block.1 - from) as isize), 1);
+                B::float_slice(dx.clone(), &[Slice::full(), Slice::full(), cols])
+            };
+            grads.register::<B>(node, block_grad);
+        }
+    }
+}
+
 impl<B: Backend + EnsembleOps, C: CheckpointStrategy> EnsembleOps for Autodiff<B, C> {
     fn ensemble_affine(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
         affine_node::<B, C>(x, w, b, false)
@@ -138,6 +300,16 @@ impl<B: Backend + EnsembleOps, C: CheckpointStrategy> EnsembleOps for Autodiff<B
 
     fn ensemble_affine_relu(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
         affine_node::<B, C>(x, w, b, true)
+    }
+
+    fn ensemble_affine_cat(
+        x0: FloatTensor<Self>,
+        x1: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        relu: bool,
+    ) -> FloatTensor<Self> {
+        affine_cat_node::<B, C>(x0, x1, w, b, relu)
     }
 }
 
@@ -174,6 +346,51 @@ fn affine_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
             prep.finish(((x_state, w_state, x_batch), mask), out)
         }
         OpsKind::UnTracked(prep) => prep.finish(inner(x.into_primitive(), w.into_primitive(), b.into_primitive())),
+    }
+}
+
+/// The joined first layer on the inner backend, recorded as one node whose backward pass
+/// computes only the input gradients the graph asks for (see [`EnsembleOps::ensemble_affine_cat`]).
+fn affine_cat_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
+    x0: FloatTensor<Autodiff<B, C>>,
+    x1: FloatTensor<Autodiff<B, C>>,
+    w: FloatTensor<Autodiff<B, C>>,
+    b: FloatTensor<Autodiff<B, C>>,
+    relu: bool,
+) -> FloatTensor<Autodiff<B, C>> {
+    let inputs_tracked = x0.is_tracked() || x1.is_tracked();
+    let w_tracked = w.is_tracked();
+    let (x_batch, in0) = (x0.primitive().shape()[0], x0.primitive().shape()[2]);
+    let node = EnsembleAffineCatBackward::<B> {
+        _backend: core::marker::PhantomData,
+    };
+    match node
+        .prepare::<C>([x0.node(), x1.node(), w.node(), b.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => {
+            let x = join_columns::<B>(x0.into_primitive(), x1.into_primitive());
+            let w = w.into_primitive();
+            let state_x = w_tracked.then(|| x.clone());
+            let state_w = inputs_tracked.then(|| w.clone());
+            let out = affine_then::<B>(x, w, b.into_primitive(), relu);
+            let state = AffineCatState {
+                x: state_x,
+                w: state_w,
+                in0,
+                x_batch,
+                relu_output: relu.then(|| out.clone()),
+            };
+            prep.finish(state, out)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(B::ensemble_affine_cat(
+            x0.into_primitive(),
+            x1.into_primitive(),
+            w.into_primitive(),
+            b.into_primitive(),
+            relu,
+        )),
     }
 }
 
@@ -221,6 +438,38 @@ pub fn ensemble_affine_then(x: Tensor<3>, w: Tensor<3>, b: Tensor<3>, act: Optio
         None => ensemble_affine(x, w, b),
         Some(Activation::Relu) => ensemble_affine_relu(x, w, b),
         Some(other) => other.apply(ensemble_affine(x, w, b)),
+    }
+}
+
+/// `act([x0 | x1] @ w + b)` for an input given as two column blocks `x0 [Bx, N, in0]` and
+/// `x1 [Bx, N, in1]` (a critic's observation and action): the same forward values as joining
+/// them first, with a backward pass that computes only the blocks' gradients the graph needs
+/// (see [`EnsembleOps::ensemble_affine_cat`]); on devices without the extension, burn's
+/// concatenation, matmul and add.
+pub fn ensemble_affine_cat_then(
+    x0: Tensor<3>,
+    x1: Tensor<3>,
+    w: Tensor<3>,
+    b: Tensor<3>,
+    act: Option<Activation>,
+) -> Tensor<3> {
+    if !has_fused_affine(&x0.device()) {
+        let [bx, n, in0] = x0.dims();
+        let in1 = x1.dims()[2];
+        let x = Tensor::cat(vec![x0.reshape([bx * n, in0]), x1.reshape([bx * n, in1])], 1).reshape([bx, n, in0 + in1]);
+        return ensemble_affine_then(x, w, b, act);
+    }
+    let relu = act == Some(Activation::Relu);
+    let out = Tensor::from_dispatch(<Dispatch as EnsembleOps>::ensemble_affine_cat(
+        x0.into_dispatch(),
+        x1.into_dispatch(),
+        w.into_dispatch(),
+        b.into_dispatch(),
+        relu,
+    ));
+    match act {
+        Some(other) if !relu => other.apply(out),
+        _ => out,
     }
 }
 
@@ -296,17 +545,15 @@ fn flex_batched_matmul(
     // range per thread of the current rayon pool, each range run as sequential products, cut
     // only at rows aligned within their member's product (see [`row_ranges`]), so that every
     // output row is computed by the same kernel path at any thread count.
-    let rows = batch * m;
-    let threads = rayon::current_num_threads().min(rows);
-    if threads > 1 && batch * m * n * k >= PARALLEL_MIN_MACS {
-        let ranges = row_ranges(rows, m, n, threads);
+    let ranges = thread_ranges([batch, m, n, k]);
+    if ranges.len() > 1 {
         ranges.into_par_iter().for_each(|(from, to)| {
             // SAFETY: the ranges are disjoint, so no two threads write the same output rows.
             unsafe { operands.rows(from, to) }
         });
     } else {
         // SAFETY: as above, one range covering every row.
-        unsafe { operands.rows(0, rows) }
+        unsafe { operands.rows(0, batch * m) }
     }
     // SAFETY: every one of the `len` elements was written above (by the kernel, beta 0).
     unsafe { out.set_len(len) };
@@ -314,6 +561,53 @@ fn flex_batched_matmul(
         out,
         Shape::new([batch, m, n]),
     )))
+}
+
+/// The row ranges `[from, to)` of the flattened `[batch * m, n]` output that the threads of the
+/// current rayon pool compute, one range per thread (see [`row_ranges`]); a single range below
+/// [`PARALLEL_MIN_MACS`] multiply-adds or on one thread.
+fn thread_ranges([batch, m, n, k]: [usize; 4]) -> Vec<(usize, usize)> {
+    let rows = batch * m;
+    let threads = rayon::current_num_threads().min(rows);
+    if threads > 1 && batch * m * n * k >= PARALLEL_MIN_MACS {
+        row_ranges(rows, m, n, threads)
+    } else {
+        vec![(0, rows)]
+    }
+}
+
+/// Row counts of the kernel calls a product `[batch, m, k] @ [batch, k, n]` is computed with at
+/// the current thread count: its thread ranges, cut again at member boundaries.
+fn piece_rows(mnk_batch: [usize; 4]) -> Vec<usize> {
+    let m = mnk_batch[1];
+    let mut pieces = Vec::new();
+    for (from, to) in thread_ranges(mnk_batch) {
+        let mut r = from;
+        while r < to {
+            let count = (m - r % m).min(to - r);
+            pieces.push(count);
+            r += count;
+        }
+    }
+    pieces
+}
+
+/// Whether the gemm crate gives columns `cols` of the products `[batch, m, k] @ [batch, k, full]`
+/// the same bits when computed alone, `cols` wide: true where every kernel call of both widths
+/// runs its blocked micro-kernel path with the whole depth in one block, where each element is
+/// one sequential chain of FMAs over the depth whatever the width. Its other paths sum in other
+/// orders: a matrix-vector kernel for one row or one column, an outer-product loop for a depth
+/// of at most 2, a dot-product ("horizontal") kernel for calls of at most 256 elements, and depth
+/// blocks that depend on the shape beyond a depth of 512.
+fn gemm_columns_match_full([batch, m, k]: [usize; 3], cols: usize, full: usize) -> bool {
+    let blocked = |n: usize| {
+        n >= 2
+            && (3..=512).contains(&k)
+            && piece_rows([batch, m, n, k])
+                .iter()
+                .all(|&rows| rows >= 2 && rows * n > 256)
+    };
+    blocked(cols) && blocked(full)
 }
 
 /// Rows of a member's product between two thread cuts: a multiple of every BLAS row tile

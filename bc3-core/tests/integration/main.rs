@@ -3,5 +3,6 @@
 
 mod actors;
 mod ensemble_equivalence;
+mod first_layer_blocks;
 mod rule_grammar_fuzz;
 mod thread_invariance;

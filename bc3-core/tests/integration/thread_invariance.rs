@@ -3,13 +3,16 @@
 //! MKL and the gemm crate alike. The row ranges a product is cut into per thread can leave a
 //! member's product with a single row (e.g. Walker2d BC3's first-layer weight gradient, 5 x 23
 //! rows, at 8 threads), which a BLAS may route to a matrix-vector kernel that sums in another
-//! order; a run must not change with `--threads`.
+//! order; a run must not change with `--threads`. The first layer also runs as the actor step
+//! runs it: on (observation, action) as two blocks, with the action's gradient alone, a product
+//! only `act_dim` columns wide.
 
+use bc3_core::Activation;
 use bc3_core::burn::tensor::{Distribution, Tensor};
-use bc3_core::ensemble_op::ensemble_affine;
+use bc3_core::ensemble_op::{ensemble_affine, ensemble_affine_cat_then};
 
 /// `(observation, action)` widths of the six paper tasks (Gymnasium v5).
-const TASKS: [(&str, usize, usize); 6] = [
+pub(crate) const TASKS: [(&str, usize, usize); 6] = [
     ("Hopper", 11, 3),
     ("Walker2d", 17, 6),
     ("HalfCheetah", 17, 6),
@@ -20,7 +23,7 @@ const TASKS: [(&str, usize, usize); 6] = [
 
 /// `(name, K, shared batch)`: DDPG (1 critic), SAC/TD3 (2 on one batch), BC3 (5 on their own
 /// batches); BC3's target pass evaluates all 5 critics on all 5 batches (`K * N` shared rows).
-const PRESETS: [(&str, usize, bool, usize); 4] = [
+pub(crate) const PRESETS: [(&str, usize, bool, usize); 4] = [
     ("ddpg", 1, true, 1),
     ("sac", 2, true, 1),
     ("bc3", 5, false, 1),
@@ -49,6 +52,21 @@ fn layer(x: &Tensor<3>, w: &Tensor<3>, b: &Tensor<3>, coef: &Tensor<3>) -> [Vec<
         bits3(w.grad(&grads).expect("dW")),
         bits3(b.grad(&grads).expect("db")),
     ]
+}
+
+/// The first layer as the actor step runs it, on `obs` (data) and `act` (tracked) as two blocks
+/// with frozen weights: its output and the action's gradient, as bits.
+fn actor_step_first_layer(
+    obs: &Tensor<3>,
+    act: &Tensor<3>,
+    w: &Tensor<3>,
+    b: &Tensor<3>,
+    coef: &Tensor<3>,
+) -> [Vec<u32>; 2] {
+    let act = act.clone().require_grad();
+    let y = ensemble_affine_cat_then(obs.clone(), act.clone(), w.clone(), b.clone(), Some(Activation::Relu));
+    let grads = (y.clone() * coef.clone()).sum().backward();
+    [bits3(y), bits3(act.grad(&grads).expect("d act"))]
 }
 
 /// `f` on a pool of `threads`, with the gemm crate where `gemm`, else MKL (the kernel
@@ -80,6 +98,23 @@ fn check(gemm: bool) {
                 let w = random([k, d_in, d_out]);
                 let b = random([k, 1, d_out]);
                 let coef = random([k, n, d_out]);
+                if layer_no == 0 {
+                    let xb = x.dims()[0];
+                    let (obs_x, act_x) = (random([xb, n, obs]), random([xb, n, act]));
+                    let reference = on_pool(1, gemm, || actor_step_first_layer(&obs_x, &act_x, &w, &b, &coef));
+                    for threads in 2..=8 {
+                        let got = on_pool(threads, gemm, || actor_step_first_layer(&obs_x, &act_x, &w, &b, &coef));
+                        for (what, (g, r)) in ["forward", "d act"].iter().zip(got.iter().zip(&reference)) {
+                            if g != r {
+                                let differ = g.iter().zip(r).filter(|(a, b)| a != b).count();
+                                failures.push(format!(
+                                    "{task} {preset} first layer on (obs, act) {what} at {threads} threads{kernel}: {differ} of {} values differ from 1 thread",
+                                    r.len()
+                                ));
+                            }
+                        }
+                    }
+                }
                 let reference = on_pool(1, gemm, || layer(&x, &w, &b, &coef));
                 for threads in 2..=8 {
                     let got = on_pool(threads, gemm, || layer(&x, &w, &b, &coef));
