@@ -180,15 +180,9 @@ fn affine_backward<B: Backend + EnsembleOps>(
     checkpointer: &mut Checkpointer,
 ) {
     let members = grad.shape()[0];
-    if let Some(node) = node_b {
-        grads.register::<B>(node, B::float_sum_dim(grad.clone(), 1));
-    }
-    if let Some(node) = node_w {
-        let x: FloatTensor<B> = checkpointer.retrieve_node_output(x_state.expect("x is checkpointed for dw"));
-        // [Bx, in, N] @ [K, N, out]: a shared batch broadcasts over the members.
-        let dw = B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone());
-        grads.register::<B>(node, dw);
-    }
+    register_parameter_grads::<B>(&grad, [node_w, node_b], grads, || {
+        checkpointer.retrieve_node_output(x_state.expect("x is checkpointed for dw"))
+    });
     if let Some(node) = node_x {
         let w: FloatTensor<B> = checkpointer.retrieve_node_output(w_state.expect("w is checkpointed for dx"));
         let mut dx = B::ensemble_matmul(grad, B::float_swap_dims(w, 1, 2)); // [K, N, in]
@@ -196,6 +190,23 @@ fn affine_backward<B: Backend + EnsembleOps>(
             dx = B::float_sum_dim(dx, 0); // the shared batch collects every member's gradient
         }
         grads.register::<B>(node, dx);
+    }
+}
+
+/// Registers the gradients of w and b of `y = x @ w + b` from `grad` = dL/dy `[K, N, out]`;
+/// `x` `[Bx, N, in]` is fetched only where w needs its gradient.
+fn register_parameter_grads<B: Backend + EnsembleOps>(
+    grad: &FloatTensor<B>,
+    [node_w, node_b]: [Option<NodeId>; 2],
+    grads: &mut Gradients,
+    x: impl FnOnce() -> FloatTensor<B>,
+) {
+    if let Some(node) = node_b {
+        grads.register::<B>(node, B::float_sum_dim(grad.clone(), 1));
+    }
+    if let Some(node) = node_w {
+        // [Bx, in, N] @ [K, N, out]: a shared batch broadcasts over the members.
+        grads.register::<B>(node, B::ensemble_matmul(B::float_swap_dims(x(), 1, 2), grad.clone()));
     }
 }
 
@@ -256,13 +267,9 @@ impl<B: Backend + EnsembleOps> Backward<B, 4> for EnsembleAffineCatBackward<B> {
             grad = B::relu_backward(output, grad);
         }
         let [node_x0, node_x1, node_w, node_b] = ops.parents.map(|p| p.map(|n| n.id));
-        if let Some(node) = node_b {
-            grads.register::<B>(node, B::float_sum_dim(grad.clone(), 1));
-        }
-        if let Some(node) = node_w {
-            let x = state.x.expect("the joined input is kept for dw");
-            grads.register::<B>(node, B::ensemble_matmul(B::float_swap_dims(x, 1, 2), grad.clone()));
-        }
+        register_parameter_grads::<B>(&grad, [node_w, node_b], grads, || {
+            state.x.expect("the joined input is kept for dw")
+        });
         if node_x0.is_none() && node_x1.is_none() {
             return;
         }
@@ -320,11 +327,6 @@ fn affine_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
     b: FloatTensor<Autodiff<B, C>>,
     relu: bool,
 ) -> FloatTensor<Autodiff<B, C>> {
-    let inner = if relu {
-        B::ensemble_affine_relu
-    } else {
-        B::ensemble_affine
-    };
     let x_tracked = x.is_tracked();
     let w_tracked = w.is_tracked();
     let x_batch = x.primitive().shape()[0];
@@ -340,12 +342,17 @@ fn affine_node<B: Backend + EnsembleOps, C: CheckpointStrategy>(
             // x is only needed for w's gradient and w only for x's.
             let x_state = w_tracked.then(|| prep.checkpoint(&x));
             let w_state = x_tracked.then(|| prep.checkpoint(&w));
-            let out = inner(x.into_primitive(), w.into_primitive(), b.into_primitive());
+            let out = affine_then::<B>(x.into_primitive(), w.into_primitive(), b.into_primitive(), relu);
             // After a ReLU, the output is the mask's source: a shared handle, not a copy.
             let mask = relu.then(|| out.clone());
             prep.finish(((x_state, w_state, x_batch), mask), out)
         }
-        OpsKind::UnTracked(prep) => prep.finish(inner(x.into_primitive(), w.into_primitive(), b.into_primitive())),
+        OpsKind::UnTracked(prep) => prep.finish(affine_then::<B>(
+            x.into_primitive(),
+            w.into_primitive(),
+            b.into_primitive(),
+            relu,
+        )),
     }
 }
 
