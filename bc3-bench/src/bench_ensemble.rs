@@ -86,24 +86,51 @@ fn random<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
     Tensor::random(shape, Distribution::Normal(0.0, 1.0), device)
 }
 
+/// The product that sets the kernel's ceiling: `[rows, 256] x [256, 256]` through the fused
+/// layer without autodiff (a zero bias, no activation), the shape of a hidden layer of K
+/// critics on `rows = K x N` rows. `bench update` times it between its updates.
+pub(crate) struct CeilingProduct {
+    /// `[1, rows, 256]`.
+    x: Tensor<3>,
+    /// `[1, 256, 256]`.
+    w: Tensor<3>,
+    /// `[1, 1, 256]`.
+    b: Tensor<3>,
+}
+
+impl CeilingProduct {
+    /// Random operands on `device`'s inner (non-autodiff) backend.
+    pub(crate) fn new(device: &Device, rows: usize) -> Self {
+        let device = device.clone().inner();
+        Self {
+            x: random([1, rows, HIDDEN], &device),
+            w: random([1, HIDDEN, HIDDEN], &device),
+            b: Tensor::zeros([1, 1, HIDDEN], &device),
+        }
+    }
+
+    /// One product, waited for.
+    pub(crate) fn run(&self) {
+        let _ = ensemble_affine(self.x.clone(), self.w.clone(), self.b.clone()).into_data();
+    }
+
+    /// Its MFLOP (2 x multiply-adds).
+    pub(crate) fn mflop(&self) -> f64 {
+        2.0 * (self.x.dims()[1] * HIDDEN * HIDDEN) as f64 / 1e6
+    }
+}
+
 /// `[K*N, 256] x [256, 256]` GFLOP/s without autodiff, through burn's own matmul and through
 /// the fused layer's kernel: the ceilings of this size on this machine.
 fn matmul_ceilings(device: &Device, rows: usize, iters: usize, repeats: usize) -> (f64, f64) {
-    let device = device.clone().inner();
-    let a = random([rows, HIDDEN], &device);
-    let b = random([HIDDEN, HIDDEN], &device);
+    let fused = CeilingProduct::new(device, rows);
+    let (a, b) = (fused.x.clone().squeeze_dim::<2>(0), fused.w.clone().squeeze_dim::<2>(0));
     let burn_ms = time_ms(iters, repeats, || {
         let c = a.clone().matmul(b.clone());
         let _ = c.into_data();
     });
-    let (a3, b3) = (a.clone().unsqueeze::<3>(), b.clone().unsqueeze::<3>());
-    let bias = Tensor::<3>::zeros([1, 1, HIDDEN], &device);
-    let fused_ms = time_ms(iters, repeats, || {
-        let c = ensemble_affine(a3.clone(), b3.clone(), bias.clone());
-        let _ = c.into_data();
-    });
-    let flops = 2.0 * (rows * HIDDEN * HIDDEN) as f64 / 1e6;
-    (flops / burn_ms, flops / fused_ms)
+    let fused_ms = time_ms(iters, repeats, || fused.run());
+    (fused.mflop() / burn_ms, fused.mflop() / fused_ms)
 }
 
 /// Runs the benchmark and prints its table.

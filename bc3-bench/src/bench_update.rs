@@ -1,7 +1,8 @@
 //! `bench update`: one full gradient update (critic loss and step, actor loss and step,
 //! temperature, soft target update) for SAC and BC3 at Hopper and Humanoid shapes, batch 256,
-//! 2 x 256, with 1 and 2 threads: median updates/s and peak RSS. Each thread count runs in a
-//! child process, because the thread pool is sized once per process.
+//! 2 x 256, with 1 and 2 threads: median updates/s, peak RSS, and (on Flex) the update's counted
+//! GFLOP and its rate as a fraction of the kernel's ceiling, timed between the repeats. Each
+//! thread count runs in a child process, because the thread pool is sized once per process.
 
 use bc3_core::stats::median;
 use std::process::Command;
@@ -9,10 +10,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use bc3_agents::{AgentBuilder, AgentConfig};
-use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name};
+use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name, product_flops};
 use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+use crate::bench_ensemble::CeilingProduct;
 
 /// Arguments of `bench update`.
 #[derive(Debug, Args)]
@@ -42,6 +45,9 @@ pub struct BenchUpdateArgs {
     #[arg(long, hide = true)]
     child: bool,
 }
+
+/// Ceiling products timed after each repeat of updates.
+const CEILING_ITERS: usize = 10;
 
 /// (variant, shape name, obs_dim, act_dim).
 const CASES: [(&str, &str, usize, usize); 4] = [
@@ -116,6 +122,8 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
                 },
                 _ => AgentConfig::bc3(),
             };
+            // K x N: the rows of a hidden layer of the K critics, the ceiling product's rows.
+            let critic_rows = config.members * config.batch_size;
             let space = BoxSpace::new(vec![-1.0; act_dim], vec![1.0; act_dim]);
             let mut agent = AgentBuilder::new(config).build(obs_dim, &space, 0, &device)?;
             let buf = filled_buffer(obs_dim, act_dim);
@@ -124,22 +132,52 @@ fn child(args: &BenchUpdateArgs) -> Result<()> {
                 agent.update(&buf);
             }
             agent.update(&buf).resolve();
-            let rates: Vec<f64> = (0..args.repeats)
-                .map(|_| {
+            // One update's products, as the fused kernel counts them (none off the Flex backend).
+            let _ = product_flops::take();
+            agent.update(&buf).resolve();
+            let gflop = product_flops::take() as f64 / 1e9;
+            // The kernel's ceiling at this variant's K x N hidden-layer product, timed between
+            // the repeats so that the machine's drift hits both alike.
+            let ceiling = (gflop > 0.0).then(|| CeilingProduct::new(&device, critic_rows));
+            let mut rates = Vec::with_capacity(args.repeats);
+            let mut fractions = Vec::with_capacity(args.repeats);
+            let mut ceilings = Vec::with_capacity(args.repeats);
+            for _ in 0..args.repeats {
+                let t0 = Instant::now();
+                for _ in 1..args.iters {
+                    agent.update(&buf);
+                }
+                // Reading the last update's scalars waits until the device has done them all.
+                agent.update(&buf).resolve();
+                let rate = args.iters as f64 / t0.elapsed().as_secs_f64();
+                rates.push(rate);
+                if let Some(product) = &ceiling {
+                    product.run();
                     let t0 = Instant::now();
-                    for _ in 1..args.iters {
-                        agent.update(&buf);
+                    for _ in 0..CEILING_ITERS {
+                        product.run();
                     }
-                    // Reading the last update's scalars waits until the device has done them all.
-                    agent.update(&buf).resolve();
-                    args.iters as f64 / t0.elapsed().as_secs_f64()
-                })
-                .collect();
-            let median = median(rates);
+                    let ceil = product.mflop() * CEILING_ITERS as f64 / 1e3 / t0.elapsed().as_secs_f64();
+                    ceilings.push(ceil);
+                    fractions.push(gflop * rate / ceil);
+                }
+            }
+            let median_rate = median(rates);
+            // Off the Flex backend nothing is counted: dashes, not zeros.
+            let flop_columns = if ceiling.is_some() {
+                format!(
+                    "{gflop:>7.3} {:>8.1} {:>10.1} {:>7.1}",
+                    gflop * median_rate,
+                    median(ceilings),
+                    100.0 * median(fractions)
+                )
+            } else {
+                format!("{:>7} {:>8} {:>10} {:>7}", "-", "-", "-", "-")
+            };
             println!(
-                "{name:<8} {threads:>7} {variant:<12} {shape:<9} {median:>10.1} {:>10.2} {:>10.0}",
-                1e3 / median,
-                peak_rss_mib()
+                "{name:<8} {threads:>7} {variant:<12} {shape:<9} {median_rate:>10.1} {:>10.2} {:>10.0} {flop_columns}",
+                1e3 / median_rate,
+                peak_rss_mib(),
             );
         }
     }
@@ -164,8 +202,22 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
     );
     println!("matrix products: {}", bc3_core::blas::describe());
     println!(
-        "{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10}",
-        "device", "threads", "variant", "shape", "updates/s", "ms/update", "peak MiB"
+        "{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10} {:>7} {:>8} {:>10} {:>7}",
+        "device",
+        "threads",
+        "variant",
+        "shape",
+        "updates/s",
+        "ms/update",
+        "peak MiB",
+        "GFLOP",
+        "GF/s",
+        "ceil GF/s",
+        "% ceil"
+    );
+    println!(
+        "GFLOP: one update's products as the fused kernel counts them; ceil: the kernel on [K*N, 256] x [256, 256] \
+         (bench ensemble's `fused ceil`), timed after each repeat; % ceil: the median of the repeats' GF/s over it"
     );
     let exe = std::env::current_exe().context("locating the bc3-bench binary")?;
     for t in &args.threads {

@@ -552,6 +552,7 @@ fn flex_batched_matmul(
     // range per thread of the current rayon pool, each range run as sequential products, cut
     // only at rows aligned within their member's product (see [`row_ranges`]), so that every
     // output row is computed by the same kernel path at any thread count.
+    crate::product_flops::count([batch, m, n, k]);
     let ranges = thread_ranges([batch, m, n, k]);
     if ranges.len() > 1 {
         ranges.into_par_iter().for_each(|(from, to)| {

@@ -11,6 +11,7 @@
 //! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]).
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
+//! - [`product_flops`]: the FLOPs of the fused kernel's products, counted per thread.
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report.
 //! - [`subnormal`]: f32 arithmetic with subnormals flushed to zero (the fused Adam pass).
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
@@ -36,6 +37,7 @@ pub mod mlp;
 pub mod named_tensors;
 pub mod phase;
 pub mod polyak;
+pub mod product_flops;
 pub mod replay;
 pub mod seeding;
 pub mod stats;

@@ -3,6 +3,7 @@
 //! --test integration MODULE::`, e.g. `train_cli::`. The wgpu training test is its own binary
 //! (`gpu_train.rs`), built only by the GPU variant of the test command.
 
+mod bench_cli;
 mod common;
 mod experiments_cli;
 mod export_cli;

@@ -18,3 +18,4 @@ mod reset_noise;
 mod resume;
 mod seed_independence;
 mod snapshot_restore;
+mod update_flops;
