@@ -101,7 +101,11 @@ impl Critics {
 
     /// The actor rule over the frozen critics (no weight gradients; gradients reach `actions`).
     pub fn actor_value(&mut self, obs: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
-        let q = self.online.clone().no_grad().forward_shared(obs, actions);
+        // Only the members the rule reads (TD3: Q_1): the others' products would be discarded.
+        let (k, frozen) = (self.online.members(), self.online.clone().no_grad());
+        let m = self.actor_rule.members_read(k);
+        let critics = if m < k { frozen.leading(m) } else { frozen };
+        let q = critics.forward_shared(obs, actions);
         self.actor_rule.aggregate(q, &mut self.agg_ctx)
     }
 

@@ -58,6 +58,14 @@ pub trait Aggregate: Send + Sync {
 
     /// A name for logs and configs.
     fn name(&self) -> String;
+
+    /// How many leading members (`0..m` of `k`) the rule reads. Where it is fewer than `k`
+    /// (TD3's actor objective reads Q_1 alone), the actor step evaluates only those and passes
+    /// `aggregate` a `[m, N]` tensor. The default, `k`, is right for every rule; a smaller
+    /// answer must give the same values on the leading rows.
+    fn members_read(&self, k: usize) -> usize {
+        k
+    }
 }
 
 /// The built-in rules, parseable from config strings (see [`GRAMMAR`]).
@@ -157,6 +165,14 @@ impl Aggregate for AggregateRule {
 
     fn name(&self) -> String {
         self.to_string()
+    }
+
+    fn members_read(&self, k: usize) -> usize {
+        match self {
+            Self::First => 1.min(k),
+            Self::Lerp(a, b, _) => a.members_read(k).max(b.members_read(k)),
+            _ => k,
+        }
     }
 }
 

@@ -195,6 +195,24 @@ impl CriticEnsemble {
         self.layers[0].members()
     }
 
+    /// Members `0..m` alone, on views of their stacked weights (no copy), untracked by autodiff:
+    /// the frozen critics of an actor step whose rule reads only those
+    /// ([`crate::Aggregate::members_read`]). Each member's products are the ones it gets inside
+    /// the whole ensemble, so its outputs and input gradients are bit-identical to those.
+    pub fn leading(&self, m: usize) -> CriticEnsemble {
+        assert!((1..=self.members()).contains(&m), "{m} of {} members", self.members());
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| EnsembleLinear::from_tensors(l.weight.val().narrow(0, 0, m), l.bias.val().narrow(0, 0, m)))
+            .collect();
+        CriticEnsemble {
+            layers,
+            activation: self.activation,
+        }
+        .no_grad()
+    }
+
     /// The nonlinearity after layer `i`: the hidden one, none after the head.
     fn act_after(&self, i: usize) -> Option<Activation> {
         (i + 1 < self.layers.len()).then_some(self.activation)

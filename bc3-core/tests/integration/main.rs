@@ -4,5 +4,6 @@
 mod actors;
 mod ensemble_equivalence;
 mod first_layer_blocks;
+mod leading_members;
 mod rule_grammar_fuzz;
 mod thread_invariance;

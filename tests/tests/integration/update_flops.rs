@@ -9,7 +9,7 @@
 use bc3_agents::{ActorKind, AgentBuilder, AgentConfig};
 use bc3_core::blas::{self, Kernel};
 use bc3_core::burn::tensor::Device;
-use bc3_core::{BaggingMode, BoxSpace, ReplayBuffer, Transition, product_flops};
+use bc3_core::{AggregateRule, BaggingMode, BoxSpace, ReplayBuffer, Transition, product_flops};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -23,10 +23,11 @@ fn macs(widths: &[usize]) -> usize {
 ///   independent batches, N with a shared one), then every target critic on all R rows;
 /// - the critic regression: K x N rows forward, every weight's gradient, and the input gradient
 ///   of every layer but the first (the inputs are data);
-/// - every `policy_delay`-th update, the actor step: the actor on N rows, the K critics on
-///   them, the critics' input gradients (the first layer's only for the action's columns where
-///   the kernel computes them alone, `narrow_first_layer`, else for all its columns), and the
-///   actor's weight gradients and input gradients but the first layer's.
+/// - every `policy_delay`-th update, the actor step: the actor on N rows, the critics its rule
+///   reads on them (all K; TD3's Q_1 alone), those critics' input gradients (the first layer's
+///   only for the action's columns where the kernel computes them alone, `narrow_first_layer`,
+///   else for all its columns), and the actor's weight gradients and input gradients but the
+///   first layer's.
 fn expected_flops(config: &AgentConfig, obs: usize, act: usize, updates: usize, narrow_first_layer: bool) -> u64 {
     let (k, n, h) = (config.members, config.batch_size, &config.hidden);
     let heads = match config.actor {
@@ -44,7 +45,13 @@ fn expected_flops(config: &AgentConfig, obs: usize, act: usize, updates: usize, 
     let target = next_rows * a + k * next_rows * c;
     let regression = k * n * (c + c + (c - c_first));
     let first_layer_dx = if narrow_first_layer { act * critic[1] } else { c_first };
-    let actor_step = n * a + k * n * c + k * n * (c - c_first + first_layer_dx) + n * (a + (a - a_first));
+    // TD3's actor objective is Q_1 alone: one member, not K.
+    let ka = if config.actor_rule == AggregateRule::First {
+        1
+    } else {
+        k
+    };
+    let actor_step = n * a + ka * n * c + ka * n * (c - c_first + first_layer_dx) + n * (a + (a - a_first));
     // The update count is advanced before the check, as in the TD3 authors' code: the actor
     // steps on the `policy_delay`-th update, the `2 policy_delay`-th, ...
     let actor_steps = updates / config.policy_delay;
