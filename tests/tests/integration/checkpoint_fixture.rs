@@ -9,9 +9,12 @@
 //!
 //! Bits are per kernel and CPU code path. The gemm crate runs the same AVX2/FMA code on every
 //! x86-64 with FMA, so its fixtures are compared bit for bit everywhere (they were written on an
-//! AMD Zen 3; an Intel machine is expected to match, and has not been tried). MKL picks its code
-//! path by CPU: its fixtures are compared bit for bit on CPUs with AVX-512 (the path that wrote
-//! them), and elsewhere every logged number to a relative [`REL`], 40x the rounding seen there.
+//! AMD Zen 3 and match on Zen 2 and Zen 5; an Intel machine is expected to match, and has not
+//! been tried). MKL picks its code path by CPU vendor and model: its fixtures are compared bit
+//! for bit on Intel CPUs with AVX-512 (the path that wrote them), and elsewhere every logged
+//! number to a relative [`REL`], 40x the rounding seen there. An AMD CPU with AVX-512 (Zen 5)
+//! is "elsewhere": MKL reports it as generic "Intel(R) Architecture processors" (`MKL_VERBOSE`)
+//! and rounds differently from the Xeon (relative 1.7e-7 on the first update after resuming).
 //!
 //! To add the fixture of a new format or kernel (never replace an old one):
 //! `BC3_WRITE_FIXTURES=1 cargo test --release --workspace --test integration checkpoint_fixture`,
@@ -43,11 +46,26 @@ fn fixture(name: &str, kernel: Kernel) -> PathBuf {
 }
 
 /// Whether this machine runs `kernel` on the code path that wrote its fixtures: the gemm crate's
-/// AVX2/FMA kernels wherever FMA is present, MKL's AVX-512 path where AVX-512 is.
+/// AVX2/FMA kernels wherever FMA is present, MKL's AVX-512 path for Intel CPUs where AVX-512 is
+/// (MKL takes another path on AMD CPUs with AVX-512).
 fn same_code_path(kernel: Kernel) -> bool {
     match kernel {
         Kernel::Gemm => cpu_has_fma(),
-        Kernel::Mkl => bc3_core::blas::cpu_has_avx512(),
+        Kernel::Mkl => bc3_core::blas::cpu_has_avx512() && cpu_vendor() == "GenuineIntel",
+    }
+}
+
+/// The CPU's vendor string from CPUID leaf 0 (`GenuineIntel`, `AuthenticAMD`).
+fn cpu_vendor() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let r = std::arch::x86_64::__cpuid(0);
+        let bytes: Vec<u8> = [r.ebx, r.edx, r.ecx].iter().flat_map(|w| w.to_le_bytes()).collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        String::new()
     }
 }
 
@@ -265,4 +283,20 @@ fn numbers_are_compared_to_a_tolerance_and_everything_else_exactly() {
     assert!(numbers_close(a, c, 1e-4).is_err(), "an integer off by one");
     let d = "Update { step: 301, metrics: M { loss: 0.28677921295166015, q: None } }";
     assert!(numbers_close(a, d, 1e-4).is_err(), "a field's shape");
+}
+
+#[test]
+fn the_cpu_vendor_is_read_from_cpuid() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let vendor = cpu_vendor();
+        assert!(
+            ["GenuineIntel", "AuthenticAMD", "HygonGenuine"].contains(&vendor.as_str()),
+            "CPUID vendor {vendor:?}: the MKL fixtures' bit-exact check keys on it"
+        );
+        let proc = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        if let Some(line) = proc.lines().find(|l| l.starts_with("vendor_id")) {
+            assert!(line.ends_with(&vendor), "{line:?} vs CPUID {vendor:?}");
+        }
+    }
 }
