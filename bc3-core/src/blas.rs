@@ -2,19 +2,22 @@
 //! (PyTorch's CPU build uses the same library) or the pure-Rust `gemm` crate that burn-flex
 //! itself uses, chosen per CPU.
 //!
-//! `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only. On an Intel Xeon with AVX-512 that
-//! is ~86-90 GF/s on one core at the critics' shapes, where MKL's AVX-512 kernels reach
-//! ~130-150, and BC3 updates ran 1.4-1.6x faster with MKL. On an AMD EPYC (Zen 3, AVX2 only)
-//! both kernels run near the core's FMA peak (~92 GF/s) and the gemm crate's whole updates are
-//! ~10-20% faster (`bench update`, 2026-12-17). So by default MKL is used where it is loaded
-//! and the CPU has AVX-512, the gemm crate elsewhere; `BC3_BLAS=mkl` or `BC3_BLAS=gemm` picks
-//! one. MKL is loaded at run time (no link-time dependency: a build without it works
-//! everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from `.deps/mkl/lib`, where
-//! `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. MKL runs sequentially
-//! (bc3 cuts each batched product's rows into one range per thread of its own rayon pool, see
-//! `ensemble_op`) in strict conditional-numerical-reproducibility mode, so the same run gives
-//! the same bits whatever the buffers' alignment; it is not used where that mode cannot be set.
-//! The two kernels round differently: a run's `summary.json` and checkpoints record which ran.
+//! `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only. On an Intel Xeon with AVX-512 that is
+//! ~86-90 GF/s on one core at the critics' shapes, where MKL's AVX-512 kernels reach ~130-150, and
+//! BC3 updates ran 1.4-1.6x faster with MKL. On AMD EPYCs the gemm crate's whole updates were the
+//! faster: by ~10-20% on a Zen 3 (AVX2 only, both kernels near the core's FMA peak, 2026-12-17) and
+//! by a median 9-13% on a Zen 4 with AVX-512 (24 of 32 alternating pairs, 2026-12-20), where MKL's
+//! reproducible mode runs its `cnr_def_sgemm_kernel_0_zen` and spends ~18% of a BC3 update in its
+//! output scaling and post-processing passes. So by default MKL is used where it is loaded and the
+//! CPU is an Intel one with AVX-512, the gemm crate elsewhere (an AMD Zen 5 is unmeasured);
+//! `BC3_BLAS=mkl` or `BC3_BLAS=gemm` picks one. MKL is loaded at run time (no link-time dependency:
+//! a build without it works everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from
+//! `.deps/mkl/lib`, where `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. MKL
+//! runs sequentially (bc3 cuts each batched product's rows into one range per thread of its own
+//! rayon pool, see `ensemble_op`) in strict conditional-numerical-reproducibility mode, so the same
+//! run gives the same bits whatever the buffers' alignment; it is not used where that mode cannot
+//! be set. The two kernels round differently: a run's `summary.json` and checkpoints record which
+//! ran.
 
 use std::cell::Cell;
 use std::path::PathBuf;
@@ -178,7 +181,7 @@ impl Kernel {
 /// A `BC3_BLAS` value that names no kernel.
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "BC3_BLAS={0:?} names no matrix-product kernel: use BC3_BLAS=mkl, BC3_BLAS=gemm, or unset it (MKL on CPUs with AVX-512, the gemm crate elsewhere)"
+    "BC3_BLAS={0:?} names no matrix-product kernel: use BC3_BLAS=mkl, BC3_BLAS=gemm, or unset it (MKL on Intel CPUs with AVX-512, the gemm crate elsewhere)"
 )]
 pub struct UnknownKernel(pub String);
 
@@ -198,9 +201,8 @@ pub fn requested() -> Result<Option<Kernel>, UnknownKernel> {
     parse_request(std::env::var("BC3_BLAS").ok().as_deref())
 }
 
-/// Whether this CPU runs MKL's AVX-512 kernels, the ones that beat the gemm crate (which has
-/// AVX2/FMA kernels only on stable Rust). Without AVX-512 the two are at the same FMA peak, and
-/// the gemm crate's updates were the faster (see the module doc).
+/// Whether this CPU has AVX-512 (`avx512f`), which MKL's fastest kernels need and the gemm
+/// crate (AVX2/FMA kernels only on stable Rust) does not use.
 pub fn cpu_has_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -212,9 +214,31 @@ pub fn cpu_has_avx512() -> bool {
     }
 }
 
-/// The default rule: MKL where it is loaded and the CPU has AVX-512, else the gemm crate.
-pub fn auto_kernel(mkl_loaded: bool, avx512: bool) -> Kernel {
-    if mkl_loaded && avx512 {
+/// The CPU's vendor string from CPUID leaf 0 (`GenuineIntel`, `AuthenticAMD`; empty off x86-64):
+/// MKL picks its code path by it.
+pub fn cpu_vendor() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let r = std::arch::x86_64::__cpuid(0);
+        let bytes: Vec<u8> = [r.ebx, r.edx, r.ecx].iter().flat_map(|w| w.to_le_bytes()).collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        String::new()
+    }
+}
+
+/// Whether MKL is the faster kernel on this CPU: an Intel CPU with AVX-512 (see the module doc
+/// for what was measured elsewhere).
+pub fn cpu_prefers_mkl() -> bool {
+    cpu_has_avx512() && cpu_vendor() == "GenuineIntel"
+}
+
+/// The default rule: MKL where it is loaded and the CPU prefers it ([`cpu_prefers_mkl`]), else
+/// the gemm crate.
+pub fn auto_kernel(mkl_loaded: bool, prefers_mkl: bool) -> Kernel {
+    if mkl_loaded && prefers_mkl {
         Kernel::Mkl
     } else {
         Kernel::Gemm
@@ -254,8 +278,8 @@ pub fn default_kernel() -> Kernel {
         Ok(Some(Kernel::Mkl)) if mkl().is_some() => Kernel::Mkl,
         Ok(Some(Kernel::Mkl)) => Kernel::Gemm,
         Ok(None) | Err(_) => {
-            let avx512 = cpu_has_avx512();
-            auto_kernel(avx512 && mkl().is_some(), avx512)
+            let prefers_mkl = cpu_prefers_mkl();
+            auto_kernel(prefers_mkl && mkl().is_some(), prefers_mkl)
         }
     })
 }
@@ -298,14 +322,14 @@ pub fn with_mkl<T>(f: impl FnOnce() -> T) -> T {
     with_kernel(Kernel::Mkl, f)
 }
 
-/// Why MKL is not in use where it should be (asked for with `BC3_BLAS=mkl`, or the default on a
-/// CPU with AVX-512), with the fix; `None` otherwise. Runs print it: a binary moved away from
+/// Why MKL is not in use where it should be (asked for with `BC3_BLAS=mkl`, or the default on an
+/// Intel CPU with AVX-512), with the fix; `None` otherwise. Runs print it: a binary moved away from
 /// its checkout (the bootstrap's MKL path is compiled in) would otherwise switch kernels
 /// silently, and a run resumed on another kernel is not bit-identical.
 pub fn missing_mkl_warning() -> Option<String> {
     let wanted = match requested() {
         Ok(Some(kernel)) => kernel == Kernel::Mkl,
-        Ok(None) | Err(_) => cpu_has_avx512(),
+        Ok(None) | Err(_) => cpu_prefers_mkl(),
     };
     if !wanted || mkl().is_some() {
         return None;
@@ -348,8 +372,8 @@ pub fn describe() -> String {
                 (Some(_), _) => "chosen for this thread",
                 (None, Ok(Some(Kernel::Gemm))) => "BC3_BLAS=gemm",
                 (None, Ok(Some(Kernel::Mkl))) => "BC3_BLAS=mkl, but MKL did not load",
-                (None, _) if cpu_has_avx512() => "MKL not found",
-                (None, _) => "the default on a CPU without AVX-512, where it is faster than MKL; BC3_BLAS=mkl for MKL",
+                (None, _) if cpu_prefers_mkl() => "MKL not found",
+                (None, _) => "the default here (MKL is the faster on Intel AVX-512 only); BC3_BLAS=mkl for MKL",
             };
             format!("gemm crate (pure Rust; {why})")
         }
@@ -447,7 +471,7 @@ mod tests {
         if matches!(requested(), Ok(None)) {
             assert_eq!(
                 default,
-                auto_kernel(true, cpu_has_avx512()),
+                auto_kernel(true, cpu_prefers_mkl()),
                 "MKL is loaded: the CPU decides"
             );
         }
@@ -468,7 +492,7 @@ mod tests {
     }
 
     #[test]
-    fn mkl_is_the_default_only_where_it_is_loaded_and_the_cpu_has_avx512() {
+    fn mkl_is_the_default_only_where_it_is_loaded_and_the_cpu_prefers_it() {
         assert_eq!(auto_kernel(true, true), Kernel::Mkl);
         assert_eq!(auto_kernel(true, false), Kernel::Gemm);
         assert_eq!(auto_kernel(false, true), Kernel::Gemm);

@@ -5,7 +5,7 @@ use crate::common::{bc3_bench, failed, ok};
 
 #[test]
 fn bench_update_reports_the_counted_gflop_and_the_share_of_the_ceiling() {
-    // The gemm crate pinned: MKL (the default on AVX-512 CPUs) computes the first layer's whole
+    // The gemm crate pinned: MKL (the default on Intel CPUs with AVX-512) computes the first layer's whole
     // input gradient in the actor step, 7 MFLOP more.
     let out = ok(&bc3_bench()
         .env("BC3_BLAS", "gemm")

@@ -51,21 +51,7 @@ fn fixture(name: &str, kernel: Kernel) -> PathBuf {
 fn same_code_path(kernel: Kernel) -> bool {
     match kernel {
         Kernel::Gemm => cpu_has_fma(),
-        Kernel::Mkl => bc3_core::blas::cpu_has_avx512() && cpu_vendor() == "GenuineIntel",
-    }
-}
-
-/// The CPU's vendor string from CPUID leaf 0 (`GenuineIntel`, `AuthenticAMD`).
-fn cpu_vendor() -> String {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let r = std::arch::x86_64::__cpuid(0);
-        let bytes: Vec<u8> = [r.ebx, r.edx, r.ecx].iter().flat_map(|w| w.to_le_bytes()).collect();
-        String::from_utf8_lossy(&bytes).into_owned()
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        String::new()
+        Kernel::Mkl => bc3_core::blas::cpu_prefers_mkl(),
     }
 }
 
@@ -289,7 +275,7 @@ fn numbers_are_compared_to_a_tolerance_and_everything_else_exactly() {
 fn the_cpu_vendor_is_read_from_cpuid() {
     #[cfg(target_arch = "x86_64")]
     {
-        let vendor = cpu_vendor();
+        let vendor = bc3_core::blas::cpu_vendor();
         assert!(
             ["GenuineIntel", "AuthenticAMD", "HygonGenuine"].contains(&vendor.as_str()),
             "CPUID vendor {vendor:?}: the MKL fixtures' bit-exact check keys on it"
