@@ -8,24 +8,12 @@ use bc3_core::burn::module::Module;
 use bc3_core::burn::tensor::{Distribution, Tensor};
 use bc3_core::{AggregateRule, CriticEnsembleConfig};
 
-use crate::thread_invariance::TASKS;
+use crate::thread_invariance::{TASKS, mkl_loaded_or_skip, on_pool};
 
 const BATCH: usize = 256;
 
 fn bits<const D: usize>(t: Tensor<D>) -> Vec<u32> {
     t.into_data().iter::<f32>().map(f32::to_bits).collect()
-}
-
-/// `f` on a pool of `threads`, with the gemm crate where `gemm`, else MKL.
-fn on_pool<T: Send>(threads: usize, gemm: bool, f: impl FnOnce() -> T + Send) -> T {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-    pool.install(|| {
-        if gemm {
-            bc3_core::blas::without_mkl(f)
-        } else {
-            bc3_core::blas::with_mkl(f)
-        }
-    })
 }
 
 fn check(gemm: bool) {
@@ -89,15 +77,9 @@ fn the_leading_members_alone_give_their_bits_in_the_whole_ensemble_with_the_gemm
 
 #[test]
 fn the_leading_members_alone_give_their_bits_in_the_whole_ensemble_with_mkl() {
-    if bc3_core::blas::mkl().is_none() {
-        assert!(
-            std::env::var("BC3_REQUIRE_MKL").is_err(),
-            "BC3_REQUIRE_MKL is set but MKL did not load"
-        );
-        eprintln!("MKL not present: skipped");
-        return;
+    if mkl_loaded_or_skip() {
+        check(false);
     }
-    check(false);
 }
 
 #[test]

@@ -69,9 +69,23 @@ fn actor_step_first_layer(
     [bits3(y), bits3(act.grad(&grads).expect("d act"))]
 }
 
+/// Whether MKL loaded, so that its test runs; where it did not, the test skips with a note (and
+/// fails under `BC3_REQUIRE_MKL`, which CI sets).
+pub(crate) fn mkl_loaded_or_skip() -> bool {
+    if bc3_core::blas::mkl().is_some() {
+        return true;
+    }
+    assert!(
+        std::env::var("BC3_REQUIRE_MKL").is_err(),
+        "BC3_REQUIRE_MKL is set but MKL did not load"
+    );
+    eprintln!("MKL not present: skipped");
+    false
+}
+
 /// `f` on a pool of `threads`, with the gemm crate where `gemm`, else MKL (the kernel
 /// choice is per thread, so it is made inside the pool).
-fn on_pool<T: Send>(threads: usize, gemm: bool, f: impl FnOnce() -> T + Send) -> T {
+pub(crate) fn on_pool<T: Send>(threads: usize, gemm: bool, f: impl FnOnce() -> T + Send) -> T {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         if gemm {
@@ -141,15 +155,9 @@ fn check(gemm: bool) {
 
 #[test]
 fn every_preset_layer_gives_the_same_bits_at_1_to_8_threads_with_mkl() {
-    if bc3_core::blas::mkl().is_none() {
-        assert!(
-            std::env::var("BC3_REQUIRE_MKL").is_err(),
-            "BC3_REQUIRE_MKL is set but MKL did not load"
-        );
-        eprintln!("MKL not present: skipped");
-        return;
+    if mkl_loaded_or_skip() {
+        check(false);
     }
-    check(false);
 }
 
 #[test]
