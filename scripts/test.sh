@@ -6,8 +6,8 @@
 #   2. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
 #      the NdArray backend, which its tests do not use and which would cost ~3 min to compile a
 #      second time), only the two GPU test binaries (`gpu`, `gpu_train`), on whatever Vulkan
-#      driver there is: lavapipe, Mesa's software one, where no GPU is. Cargo keeps both builds,
-#      so later runs rebuild neither.
+#      driver there is: lavapipe, Mesa's software one, where no GPU is. The two binaries run
+#      side by side. Cargo keeps both builds, so later runs rebuild neither.
 # Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the GPU
 # stage then runs only with BC3_GPU_TESTS=1.
 set -euo pipefail
@@ -21,11 +21,19 @@ cargo clippy --workspace --all-targets -- -D warnings
 # The .rrd read-back test must not skip here (it may when a bare `cargo test` lacks the venv).
 export BC3_REQUIRE_RERUN=1
 export BC3_REQUIRE_MKL=1 # the bootstrap installs MKL; its tests must not skip in CI
+# On exit, however it comes: stop the local SLURM and the GPU stage's background test binary.
+stop_slurm=0
+train_pid=""
+cleanup() {
+  if [ -n "$train_pid" ]; then kill "$train_pid" 2>/dev/null || true; fi
+  if [ "$stop_slurm" = 1 ]; then "$root/scripts/slurm_local.sh" stop; fi
+}
+trap cleanup EXIT
 # A real single-node SLURM for the `sweep --slurm` test (installs slurm-wlm and munge when root).
 if slurm_env="$("$root/scripts/slurm_local.sh" start)"; then
   eval "$slurm_env"
   export BC3_REQUIRE_SLURM=1
-  trap '"$root/scripts/slurm_local.sh" stop' EXIT
+  stop_slurm=1
 else
   echo "test.sh: no local SLURM (see the message above); the SLURM test will skip" >&2
 fi
@@ -45,4 +53,25 @@ else
   export BC3_NO_VULKAN=1
 fi
 echo "test.sh: stage 2 of 2, the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests" >&2
-cargo test --release --workspace --no-default-features --features bc3-core/wgpu --test gpu --test gpu_train
+gpu_tests=(cargo test --release --workspace --no-default-features --features bc3-core/wgpu)
+"${gpu_tests[@]}" --test gpu --test gpu_train --no-run
+# The two GPU test binaries run side by side. lavapipe compiles each new kernel with LLVM on the
+# thread that first launches it, and `gpu_train` is one training process, so alone it leaves the
+# second core partly idle. On the 2-core Zen 4 this stage took 601 s one after the other and
+# 493 s side by side from an empty Mesa shader cache, 339 s and 302-318 s with it warm
+# (docs/bench/ci-gpu-stage-2026-12-20.md).
+train_log="$(mktemp)"
+"${gpu_tests[@]}" --test gpu_train >"$train_log" 2>&1 &
+train_pid=$!
+gpu_status=0
+"${gpu_tests[@]}" --test gpu || gpu_status=$?
+train_status=0
+wait "$train_pid" || train_status=$?
+train_pid=""
+echo "test.sh: the gpu_train binary's output (it ran beside the gpu binary):" >&2
+cat "$train_log"
+rm -f "$train_log"
+if [ "$gpu_status" != 0 ] || [ "$train_status" != 0 ]; then
+  echo "test.sh: the GPU tests failed (gpu: exit $gpu_status, gpu_train: exit $train_status)" >&2
+  exit 1
+fi
