@@ -2,14 +2,18 @@
 //! (PyTorch's CPU build uses the same library) or the pure-Rust `gemm` crate that burn-flex
 //! itself uses, chosen per CPU.
 //!
-//! `gemm` 0.19 on stable Rust runs AVX2/FMA kernels only. On an Intel Xeon with AVX-512 that is
-//! ~86-90 GF/s on one core at the critics' shapes, where MKL's AVX-512 kernels reach ~130-150, and
-//! BC3 updates ran 1.4-1.6x faster with MKL. On AMD EPYCs the gemm crate's whole updates were the
-//! faster: by ~10-20% on a Zen 3 (AVX2 only, both kernels near the core's FMA peak, 2026-12-17) and
-//! by a median 9-13% on a Zen 4 with AVX-512 (24 of 32 alternating pairs, 2026-12-20), where MKL's
-//! reproducible mode runs its `cnr_def_sgemm_kernel_0_zen` and spends ~18% of a BC3 update in its
-//! output scaling and post-processing passes. So by default MKL is used where it is loaded and the
-//! CPU is an Intel one with AVX-512, the gemm crate elsewhere (an AMD Zen 5 is unmeasured);
+//! bc3 builds `gemm` 0.19 with its `x86-v4` feature: its AVX-512 kernels where the CPU has
+//! `avx512f`, its AVX2/FMA kernels elsewhere ([`gemm_code_path`]). Until 2026-12-20 it was built
+//! without, so it ran AVX2/FMA kernels everywhere: on an Intel Xeon with AVX-512 that was ~86-90
+//! GF/s on one core at the critics' shapes, where MKL's AVX-512 kernels reach ~130-150, and BC3
+//! updates ran 1.4-1.6x faster with MKL (the gemm crate's AVX-512 kernels have not been measured
+//! on an Intel CPU). On AMD EPYCs the gemm crate's whole updates were the faster: by ~10-20% on a
+//! Zen 3 (AVX2 only, both kernels near the core's FMA peak, 2026-12-17) and, still on its AVX2
+//! kernels, by a median 9-13% on a Zen 4 with AVX-512 (24 of 32 alternating pairs, 2026-12-20),
+//! where MKL's reproducible mode runs its `cnr_def_sgemm_kernel_0_zen` and spends ~18% of a BC3
+//! update in its output scaling and post-processing passes; its AVX-512 kernels widened that gap.
+//! So by default MKL is used where it is loaded and the CPU is an Intel one with AVX-512, the gemm
+//! crate elsewhere (an AMD Zen 5 is unmeasured);
 //! `BC3_BLAS=mkl` or `BC3_BLAS=gemm` picks one. MKL is loaded at run time (no link-time dependency:
 //! a build without it works everywhere) from `$BC3_MKL` (a path to `libmkl_rt.so.*`) or from
 //! `.deps/mkl/lib`, where `scripts/bootstrap.sh` puts the pinned PyPI `mkl` wheel's libraries. MKL
@@ -201,8 +205,8 @@ pub fn requested() -> Result<Option<Kernel>, UnknownKernel> {
     parse_request(std::env::var("BC3_BLAS").ok().as_deref())
 }
 
-/// Whether this CPU has AVX-512 (`avx512f`), which MKL's fastest kernels need and the gemm
-/// crate (AVX2/FMA kernels only on stable Rust) does not use.
+/// Whether this CPU has AVX-512 (`avx512f`): MKL's fastest kernels need it, and the gemm crate
+/// runs its AVX-512 kernels where it is (the crate's own rule).
 pub fn cpu_has_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -358,6 +362,26 @@ pub fn kernel() -> &'static str {
     }
 }
 
+/// Which of the gemm crate's kernels run on this CPU: its AVX-512 ones where the CPU has
+/// `avx512f` (the crate's own rule, with the `x86-v4` feature bc3 builds it with), else its
+/// AVX2/FMA ones, else scalar code. Bits differ between the three.
+pub fn gemm_code_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if cpu_has_avx512() {
+            "AVX-512"
+        } else if std::arch::is_x86_feature_detected!("fma") {
+            "AVX2/FMA"
+        } else {
+            "scalar"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "portable"
+    }
+}
+
 /// One line naming the matrix-product library in use and why, for benchmark and run headers
 /// and `summary.json`.
 pub fn describe() -> String {
@@ -375,7 +399,7 @@ pub fn describe() -> String {
                 (None, _) if cpu_prefers_mkl() => "MKL not found",
                 (None, _) => "the default here (MKL is the faster on Intel AVX-512 only); BC3_BLAS=mkl for MKL",
             };
-            format!("gemm crate (pure Rust; {why})")
+            format!("gemm crate (pure Rust, {} kernels; {why})", gemm_code_path())
         }
     }
 }

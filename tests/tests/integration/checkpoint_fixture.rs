@@ -1,22 +1,27 @@
 //! Checkpoints written by an earlier bc3 keep loading. `tests/fixtures/checkpoints/` holds small
 //! checkpoints committed when their format was current (format 4: SAC and BC3 on Hopper-v5 after
-//! 300 env steps, 100 of them with updates), one pair per matrix-product kernel:
-//! `*-format4.bc3` written with MKL on an Intel Xeon with AVX-512 (2026-12-15), and
-//! `*-format4-gemm.bc3` written with the gemm crate (2026-12-17). Each is loaded by today's code,
-//! resumed under the kernel that wrote it, and must continue exactly as a run from the same start
-//! that never stopped: a format change that does not migrate the previous format, or a change to
-//! the training arithmetic, fails here.
+//! 300 env steps, 100 of them with updates), one pair per matrix-product kernel and CPU code path:
+//! `*-format4.bc3` written with MKL on an Intel Xeon with AVX-512 (2026-12-15),
+//! `*-format4-gemm.bc3` with the gemm crate's AVX2/FMA kernels (an AMD Zen 3, 2026-12-17) and
+//! `*-format4-gemm-avx512.bc3` with its AVX-512 kernels (an AMD Zen 4, 2026-12-20). Each is loaded
+//! by today's code, resumed under the kernel that wrote it, and must continue exactly as a run
+//! from the same start that never stopped: a format change that does not migrate the previous
+//! format, or a change to the training arithmetic, fails here.
 //!
-//! Bits are per kernel and CPU code path. The gemm crate runs the same AVX2/FMA code on every
-//! x86-64 with FMA, so its fixtures are compared bit for bit everywhere (they were written on an
-//! AMD Zen 3 and match on Zen 2 and Zen 5; an Intel machine is expected to match, and has not
-//! been tried). MKL picks its code path by CPU vendor and model: its fixtures are compared bit
-//! for bit on Intel CPUs with AVX-512 (the path that wrote them), and elsewhere every logged
-//! number to a relative [`REL`], 40x the rounding seen there. An AMD CPU with AVX-512 (Zen 5)
-//! is "elsewhere": MKL reports it as generic "Intel(R) Architecture processors" (`MKL_VERBOSE`)
-//! and rounds differently from the Xeon (relative 1.7e-7 on the first update after resuming).
+//! Bits are per kernel and CPU code path, so each fixture is compared bit for bit where this
+//! machine runs the code path that wrote it, and elsewhere every logged number to a relative
+//! [`REL`], 40x the rounding seen there. The gemm crate runs its AVX-512 kernels where the CPU has
+//! `avx512f` (its own rule; bc3 builds it with the `x86-v4` feature since 2026-12-20) and its
+//! AVX2/FMA kernels on every other x86-64 with FMA: the AVX2 fixtures matched bit for bit on
+//! Zen 2 and Zen 3 (and on Zen 5, before the AVX-512 kernels were turned on); resumed on the
+//! Zen 4's AVX-512 kernels they differ by a relative 2.2e-7 at most. MKL picks its code path by
+//! CPU vendor and model: its fixtures are exact on Intel CPUs with AVX-512 (the path that wrote
+//! them). An AMD CPU with AVX-512 (Zen 5) is "elsewhere": MKL reports it as generic "Intel(R)
+//! Architecture processors" (`MKL_VERBOSE`) and rounds differently from the Xeon (relative 1.7e-7
+//! on the first update after resuming).
 //!
-//! To add the fixture of a new format or kernel (never replace an old one):
+//! To add the fixture of a new format, kernel or code path (never replace an old one), on a
+//! machine that runs that path:
 //! `BC3_WRITE_FIXTURES=1 cargo test --release --workspace --test integration checkpoint_fixture`,
 //! then commit the new files.
 
@@ -36,22 +41,46 @@ const AGENT_SEED: u64 = 5;
 const REL: f64 = 1e-5;
 const ENV: &str = "Hopper-v5";
 
-/// The committed fixture of preset `name` written with `kernel`.
-fn fixture(name: &str, kernel: Kernel) -> PathBuf {
-    let suffix = match kernel {
-        Kernel::Mkl => "",
-        Kernel::Gemm => "-gemm",
-    };
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/checkpoints/{name}-hopper-format4{suffix}.bc3"))
+/// A kernel and the CPU code path it ran on when it wrote a pair of fixtures.
+#[derive(Clone, Copy, Debug)]
+enum CodePath {
+    /// MKL's AVX-512 path on an Intel CPU.
+    MklIntelAvx512,
+    /// The gemm crate's AVX2/FMA kernels.
+    GemmAvx2,
+    /// The gemm crate's AVX-512 kernels.
+    GemmAvx512,
 }
 
-/// Whether this machine runs `kernel` on the code path that wrote its fixtures: the gemm crate's
-/// AVX2/FMA kernels wherever FMA is present, MKL's AVX-512 path for Intel CPUs where AVX-512 is
-/// (MKL takes another path on AMD CPUs with AVX-512).
-fn same_code_path(kernel: Kernel) -> bool {
-    match kernel {
-        Kernel::Gemm => cpu_has_fma(),
-        Kernel::Mkl => bc3_core::blas::cpu_prefers_mkl(),
+impl CodePath {
+    fn kernel(self) -> Kernel {
+        match self {
+            CodePath::MklIntelAvx512 => Kernel::Mkl,
+            CodePath::GemmAvx2 | CodePath::GemmAvx512 => Kernel::Gemm,
+        }
+    }
+
+    /// The committed fixture of preset `name` written on this path.
+    fn fixture(self, name: &str) -> PathBuf {
+        let suffix = match self {
+            CodePath::MklIntelAvx512 => "",
+            CodePath::GemmAvx2 => "-gemm",
+            CodePath::GemmAvx512 => "-gemm-avx512",
+        };
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("fixtures/checkpoints/{name}-hopper-format4{suffix}.bc3"))
+    }
+
+    /// Whether this machine runs [`Self::kernel`] on this path: the gemm crate's AVX-512
+    /// kernels where the CPU has `avx512f` (the crate's own rule), its AVX2/FMA ones where FMA is
+    /// present without AVX-512; MKL's AVX-512 path on Intel CPUs with AVX-512 (MKL takes another
+    /// path on AMD CPUs with AVX-512).
+    fn runs_here(self) -> bool {
+        match self {
+            CodePath::MklIntelAvx512 => bc3_core::blas::cpu_prefers_mkl(),
+            CodePath::GemmAvx2 => cpu_has_fma() && !bc3_core::blas::cpu_has_avx512(),
+            CodePath::GemmAvx512 => bc3_core::blas::cpu_has_avx512(),
+        }
     }
 }
 
@@ -144,7 +173,8 @@ fn learning(sink: MemorySink) -> Vec<Event> {
         .collect()
 }
 
-fn check(preset: AgentConfig, kernel: Kernel) {
+fn check(preset: AgentConfig, path: CodePath) {
+    let kernel = path.kernel();
     if kernel == Kernel::Mkl && bc3_core::blas::mkl().is_none() {
         assert!(
             std::env::var("BC3_REQUIRE_MKL").is_err(),
@@ -153,15 +183,17 @@ fn check(preset: AgentConfig, kernel: Kernel) {
         eprintln!("MKL not present: skipped");
         return;
     }
-    with_kernel(kernel, || check_on(preset, kernel));
+    with_kernel(kernel, || check_on(preset, path));
 }
 
-/// [`check`] on the calling thread, whose products run `kernel`.
-fn check_on(preset: AgentConfig, kernel: Kernel) {
+/// [`check`] on the calling thread, whose products run `code_path`'s kernel.
+fn check_on(preset: AgentConfig, code_path: CodePath) {
+    let kernel = code_path.kernel();
     let name = preset.name.clone();
     let (agent_config, trainer_config) = configs(preset);
-    let path = fixture(&name, kernel);
-    if std::env::var_os("BC3_WRITE_FIXTURES").is_some() && !path.exists() {
+    let path = code_path.fixture(&name);
+    let exact = code_path.runs_here();
+    if std::env::var_os("BC3_WRITE_FIXTURES").is_some() && !path.exists() && exact {
         let (mut a, mut env, mut eval_env) = build(&agent_config);
         let mut t = Trainer::new(trainer_config.clone(), a.as_mut(), env.as_mut(), eval_env.as_mut());
         t.run_until(AT, &mut MemorySink::default()).unwrap();
@@ -205,21 +237,17 @@ fn check_on(preset: AgentConfig, kernel: Kernel) {
 
     assert!(straight.len() as u64 >= MORE, "{name}: {} events", straight.len());
     assert_eq!(straight.len(), resumed.len(), "{name}: event counts");
-    let exact = same_code_path(kernel);
     let mut worst = 0.0f64;
     for (i, (s, r)) in straight.iter().zip(&resumed).enumerate() {
         if exact {
             assert_eq!(
-                s,
-                r,
-                "{name} ({}): event {i} after the fixture's step differs from the straight run",
-                kernel.name()
+                s, r,
+                "{name} ({code_path:?}): event {i} after the fixture's step differs from the straight run"
             );
         } else {
             let d = numbers_close(&format!("{s:?}"), &format!("{r:?}"), REL).unwrap_or_else(|e| {
                 panic!(
-                    "{name} ({}, another CPU code path): event {i} differs beyond rounding: {e}\n{s:?}\n{r:?}",
-                    kernel.name()
+                    "{name} ({code_path:?}, not this CPU's code path): event {i} differs beyond rounding: {e}\n{s:?}\n{r:?}"
                 )
             });
             worst = worst.max(d);
@@ -227,30 +255,39 @@ fn check_on(preset: AgentConfig, kernel: Kernel) {
     }
     if !exact {
         eprintln!(
-            "{name} ({}): not this fixture's CPU code path: compared to a relative {REL:e}, worst {worst:.2e}",
-            kernel.name()
+            "{name} ({code_path:?}): not this CPU's code path: compared to a relative {REL:e}, worst {worst:.2e}"
         );
     }
 }
 
 #[test]
 fn the_format_4_sac_mkl_fixture_resumes_exactly_on_its_code_path() {
-    check(AgentConfig::sac(), Kernel::Mkl);
+    check(AgentConfig::sac(), CodePath::MklIntelAvx512);
 }
 
 #[test]
 fn the_format_4_bc3_mkl_fixture_resumes_exactly_on_its_code_path() {
-    check(AgentConfig::bc3(), Kernel::Mkl);
+    check(AgentConfig::bc3(), CodePath::MklIntelAvx512);
 }
 
 #[test]
-fn the_format_4_sac_gemm_fixture_resumes_bit_exactly() {
-    check(AgentConfig::sac(), Kernel::Gemm);
+fn the_format_4_sac_gemm_avx2_fixture_resumes_exactly_on_its_code_path() {
+    check(AgentConfig::sac(), CodePath::GemmAvx2);
 }
 
 #[test]
-fn the_format_4_bc3_gemm_fixture_resumes_bit_exactly() {
-    check(AgentConfig::bc3(), Kernel::Gemm);
+fn the_format_4_bc3_gemm_avx2_fixture_resumes_exactly_on_its_code_path() {
+    check(AgentConfig::bc3(), CodePath::GemmAvx2);
+}
+
+#[test]
+fn the_format_4_sac_gemm_avx512_fixture_resumes_exactly_on_its_code_path() {
+    check(AgentConfig::sac(), CodePath::GemmAvx512);
+}
+
+#[test]
+fn the_format_4_bc3_gemm_avx512_fixture_resumes_exactly_on_its_code_path() {
+    check(AgentConfig::bc3(), CodePath::GemmAvx512);
 }
 
 #[test]
