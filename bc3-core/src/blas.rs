@@ -364,7 +364,8 @@ pub fn kernel() -> &'static str {
 
 /// Which of the gemm crate's kernels run on this CPU: its AVX-512 ones where the CPU has
 /// `avx512f` (the crate's own rule, with the `x86-v4` feature bc3 builds it with), else its
-/// AVX2/FMA ones, else scalar code. Bits differ between the three.
+/// AVX2/FMA ones, else scalar code: `"AVX-512"`, `"AVX2/FMA"`, `"scalar"` (`"portable"` off
+/// x86-64). Bits differ between them; the checkpoint fixture test keys on this.
 pub fn gemm_code_path() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     {

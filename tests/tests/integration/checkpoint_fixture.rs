@@ -78,20 +78,9 @@ impl CodePath {
     fn runs_here(self) -> bool {
         match self {
             CodePath::MklIntelAvx512 => bc3_core::blas::cpu_prefers_mkl(),
-            CodePath::GemmAvx2 => cpu_has_fma() && !bc3_core::blas::cpu_has_avx512(),
-            CodePath::GemmAvx512 => bc3_core::blas::cpu_has_avx512(),
+            CodePath::GemmAvx2 => bc3_core::blas::gemm_code_path() == "AVX2/FMA",
+            CodePath::GemmAvx512 => bc3_core::blas::gemm_code_path() == "AVX-512",
         }
-    }
-}
-
-fn cpu_has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
