@@ -11,7 +11,8 @@
 //! Compatibility from format 4 on: a checkpoint written by this version loads in every later
 //! one. A change to the layout gets a new magic, and [`Checkpoint::load`] keeps reading the
 //! previous magic and migrating its record (new fields with `#[serde(default)]` need no new
-//! format at all). `tests/fixtures/checkpoints/*-format4.bc3` are checkpoints committed when
+//! format at all: that is how the provenance fields came in, so format-4 files written before
+//! them load with their provenance unknown, and a resume from them warns). `tests/fixtures/checkpoints/*-format4.bc3` are checkpoints committed when
 //! format 4 was current; the `checkpoint_fixture` test loads and resumes them bit-exactly, so a
 //! change that forgets the migration fails CI.
 
@@ -31,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use serde_bytes::ByteBuf;
 
 use crate::config::{AgentConfig, TrainerConfig};
+use crate::provenance::Provenance;
 
 const MAGIC: &[u8; 8] = b"BC3CKPT4";
 /// Formats 1-3 (bincode 1.3, unmaintained): refused with a message, see [`Checkpoint::load`].
@@ -210,9 +212,21 @@ pub struct Checkpoint {
     /// one that never stopped. `None` in checkpoints written before bc3 recorded it.
     #[serde(default)]
     pub kernel: Option<String>,
+    /// What produced this checkpoint (build, kernel code path, CPU). `None` in checkpoints
+    /// written before bc3 recorded it: [`Checkpoint::provenance`] then reads it as unknown.
+    #[serde(default)]
+    pub provenance: Option<Provenance>,
 }
 
 impl Checkpoint {
+    /// This checkpoint's provenance, with every field it predates [`crate::provenance::UNKNOWN`]
+    /// (the kernel name is known from format 4's first files on).
+    pub fn provenance(&self) -> Provenance {
+        self.provenance
+            .clone()
+            .unwrap_or_else(|| Provenance::unknown(self.kernel.as_deref()))
+    }
+
     /// Writes the checkpoint to `path` atomically ([`bc3_core::write_atomic_with`]): a crash
     /// leaves the previous file intact.
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {

@@ -3,6 +3,7 @@
 //!
 //! Modules in reading order (each uses only those before it):
 //! - [`config`]: every configuration ([`AgentConfig`] presets, [`TrainerConfig`], [`BiasConfig`], [`RunConfig`]);
+//! - [`provenance`]: what produced an artefact ([`Provenance`]: build, kernel code path, CPU);
 //! - [`checkpoint`]: the typed state of a run on disk;
 //! - [`agent`]: the [`Agent`] interface the trainer drives, and [`BatchPolicy`];
 //! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]);
@@ -11,6 +12,7 @@
 //!   [`builder`]: [`AgentBuilder`] (custom aggregation rules plug in here);
 //! - [`bias`]: the estimation-bias experiment; [`events`]: typed events and [`EventSink`];
 //!   [`rollout`]: evaluation episodes and recorded rollouts;
+//! - [`theory`]: the paper's theorems on finite MDPs (tabular agents on the same [`bc3_core::Aggregate`] rules);
 //! - [`trainer`]: the ONE off-policy loop ([`train`]).
 
 pub mod actor_critic;
@@ -23,8 +25,10 @@ pub(crate) mod critics;
 pub mod deterministic;
 pub mod events;
 pub(crate) mod noise;
+pub mod provenance;
 pub mod rollout;
 pub mod stochastic;
+pub mod theory;
 pub mod trainer;
 
 pub use actor_critic::{ActorCritic, Family, Shared, TrainedActor};
@@ -37,6 +41,7 @@ pub use config::{ActorBatch, ActorKind, AgentConfig, BiasConfig, RunConfig, Temp
 pub use critics::{critic_loss, soft_target, target_values};
 pub use deterministic::{Deterministic, DeterministicActorCritic};
 pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};
+pub use provenance::{BuildInfo, Provenance};
 pub use rollout::{evaluate, record_rollout};
 pub use stochastic::{Stochastic, StochasticActorCritic};
 pub use trainer::{TrainError, TrainSummary, Trainer, train};

@@ -17,6 +17,7 @@ use crate::checkpoint::SinkMarks;
 use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
 use crate::config::TrainerConfig;
 use crate::events::{Event, EventSink};
+use crate::provenance::{BuildInfo, Provenance};
 use crate::rollout::{evaluate, record_rollout};
 
 /// Why training stopped early.
@@ -116,6 +117,8 @@ pub struct Trainer<'a> {
     stop: Option<Arc<AtomicBool>>,
     /// Resolve the updates' scalars every this many updates (see [`Trainer::set_metrics_every`]).
     metrics_every: u64,
+    /// The build recorded in each checkpoint's [`Provenance`] (see [`Trainer::set_build`]).
+    build: BuildInfo,
 }
 
 impl<'a> Trainer<'a> {
@@ -152,6 +155,7 @@ impl<'a> Trainer<'a> {
             state,
             clock: (Instant::now(), 0),
             last_checkpoint: None,
+            build: BuildInfo::unknown(),
             env_factory: None,
             stop: None,
             metrics_every: 1,
@@ -187,6 +191,7 @@ impl<'a> Trainer<'a> {
             state: checkpoint.state,
             clock: (Instant::now(), step),
             last_checkpoint: None,
+            build: BuildInfo::unknown(),
             env_factory: None,
             stop: None,
             metrics_every: 1,
@@ -280,7 +285,14 @@ impl<'a> Trainer<'a> {
             buffer: self.buffer.clone(),
             outputs: Default::default(),
             kernel: Some(bc3_core::blas::kernel().to_owned()),
+            provenance: Some(Provenance::current(&self.build)),
         }
+    }
+
+    /// Names the build that runs this trainer, recorded in every checkpoint's provenance (the
+    /// CLI passes its commit and features; unset, they read `unknown`).
+    pub fn set_build(&mut self, build: BuildInfo) {
+        self.build = build;
     }
 
     /// Writes [`Trainer::checkpoint`] atomically to `path`.

@@ -7,6 +7,7 @@ mod bench_env;
 mod bench_train;
 mod bench_update;
 mod bias_cmd;
+mod build_info;
 mod demo;
 mod eval;
 mod export;
@@ -18,6 +19,7 @@ mod run_dir;
 mod run_lock;
 mod sinks;
 mod sweep;
+mod theory_cmd;
 mod train;
 
 use std::path::PathBuf;
@@ -50,6 +52,9 @@ enum Command {
     Plot(plot::PlotArgs),
     /// The results page (docs/results.md and its figures) from the committed results/ runs.
     Report(report::ReportArgs),
+    /// The paper's theorems on finite MDPs: tabular agents on the same aggregation rules,
+    /// exact Q*, verdicts with intervals over many seeds (results/theory/).
+    Theory(theory_cmd::TheoryArgs),
     /// Runs episodes of an environment with uniformly random actions and prints their returns.
     Demo(demo::DemoArgs),
     /// Replays actions from a given state and writes what each step returned.
@@ -118,6 +123,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Plot(args) => plot::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Theory(args) => theory_cmd::run(&args),
         Command::Replay {
             env,
             state,

@@ -49,7 +49,7 @@ const COLOURS: [RGBColor; 10] = [
 
 /// Fonts plotters' ab_glyph renderer can use: `$BC3_PLOT_FONT`, common system fonts, or the one
 /// `scripts/bootstrap.sh` fetches into `.deps/fonts`.
-fn register_font() -> Result<()> {
+pub(crate) fn register_font() -> Result<()> {
     let mut candidates: Vec<PathBuf> = std::env::var_os("BC3_PLOT_FONT")
         .map(PathBuf::from)
         .into_iter()
@@ -92,16 +92,16 @@ fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
 }
 
 /// One curve of one panel: a label, its colour index, and `(x, mean, std)` points.
-struct Series {
-    label: String,
-    colour: usize,
-    points: Vec<(f64, f64, f64)>,
+pub(crate) struct Series {
+    pub(crate) label: String,
+    pub(crate) colour: usize,
+    pub(crate) points: Vec<(f64, f64, f64)>,
 }
 
 /// One panel: a title and its curves.
-struct Panel {
-    title: String,
-    series: Vec<Series>,
+pub(crate) struct Panel {
+    pub(crate) title: String,
+    pub(crate) series: Vec<Series>,
 }
 
 /// Draws `panels` in a grid on `root`, with shared axes if `share_y`.
@@ -217,7 +217,14 @@ fn draw_panels<DB: DrawingBackend>(
 }
 
 /// Writes `stem.png` and `stem.svg`.
-fn write_figure(stem: &Path, title: &str, panels: &[Panel], x_desc: &str, y_desc: &str, share_y: bool) -> Result<()> {
+pub(crate) fn write_figure(
+    stem: &Path,
+    title: &str,
+    panels: &[Panel],
+    x_desc: &str,
+    y_desc: &str,
+    share_y: bool,
+) -> Result<()> {
     let cols = panels.len().clamp(1, 3) as u32;
     let rows = panels.len().div_ceil(3).max(1) as u32;
     let size = ((520 * cols).max(800), 400 * rows + 40);

@@ -548,6 +548,7 @@ fn section(
     if let Some(missing) = missing_cells(name, runs) {
         let _ = writeln!(md, "{missing}\n");
     }
+    let _ = writeln!(md, "{}\n", provenance_line(runs));
     let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
     returns_table(md, &groups);
     let mut claims = Vec::new();
@@ -571,6 +572,71 @@ fn section(
     md.push_str("Claims about returns:\n\n");
     return_claims(md, &groups, claim);
     Ok((envs.join(", "), claims))
+}
+
+/// Which matrix-product code path ran each cell, flagged where the experiment's cells differ:
+/// runs on different code paths round differently, so they are not one run at another seed.
+fn provenance_line(runs: &[RunResults]) -> String {
+    let mut paths: BTreeMap<&str, Vec<String>> = BTreeMap::new();
+    for r in runs {
+        paths
+            .entry(r.code_path.as_str())
+            .or_default()
+            .push(format!("{}-s{}", r.algo, r.seed));
+    }
+    let list = |cells: &[String]| cells.join(", ");
+    match paths.len() {
+        0 => String::new(),
+        1 => format!(
+            "Code path: every cell ran on **{}** ({} cells).",
+            paths.keys().next().copied().unwrap_or(""),
+            runs.len()
+        ),
+        _ => {
+            let parts: Vec<String> = paths
+                .iter()
+                .map(|(path, cells)| format!("**{path}**: {}", list(cells)))
+                .collect();
+            format!(
+                "**Code paths differ between this experiment's cells** (their products round differently, so \
+                 cells on different paths are different runs, not one run at another seed): {}.",
+                parts.join("; ")
+            )
+        }
+    }
+}
+
+/// The tabular experiment's page (`bc3-bench theory`'s `theory.md`), one heading level down,
+/// its figure linked from the page's directory.
+fn theory_section(md: &mut String, dir: &Path, page_dir: &Path) -> Result<()> {
+    let page = dir.join("theory.md");
+    let text = std::fs::read_to_string(&page).with_context(|| format!("reading {}", page.display()))?;
+    let figure = relative_to(&dir.join("figure.png"), page_dir);
+    for line in text.lines() {
+        let line = line.replace("](figure.png)", &format!("]({figure})"));
+        if line.starts_with('#') {
+            md.push('#');
+        }
+        md.push_str(&line);
+        md.push('\n');
+    }
+    md.push('\n');
+    Ok(())
+}
+
+/// `path` as seen from `base` (both relative to the working directory), with `..` steps.
+fn relative_to(path: &Path, base: &Path) -> String {
+    let comps = |p: &Path| -> Vec<String> {
+        p.components()
+            .filter(|c| !matches!(c, std::path::Component::CurDir))
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .collect()
+    };
+    let (p, b) = (comps(path), comps(base));
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out: Vec<String> = vec!["..".into(); b.len() - common];
+    out.extend(p[common..].iter().cloned());
+    out.join("/")
 }
 
 /// Runs the command.
@@ -630,6 +696,10 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         let name = dir
             .file_name()
             .map_or_else(|| "experiment".into(), |n| n.to_string_lossy().into_owned());
+        if dir.join("verdicts.json").is_file() {
+            theory_section(&mut md, dir, &page_dir)?;
+            continue;
+        }
         let runs = find_runs(std::slice::from_ref(dir))?;
         let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir)?;
         across.push((name, env, claims));
@@ -650,6 +720,29 @@ mod tests {
         assert_eq!(verdict((-5.0, 1.0), true), "disagrees");
         assert_eq!(verdict((-5.0, 1.0), false), "agrees");
         assert!(verdict((0.5, 1.0), true).starts_with("too short"));
+    }
+
+    #[test]
+    fn cells_on_different_code_paths_are_flagged() {
+        let agent = "members = 1\ntarget_rule = \"min\"";
+        let same = vec![run("sac", 0, agent, &[]), run("sac", 1, agent, &[])];
+        assert!(provenance_line(&same).starts_with("Code path: every cell ran on **gemm AVX-512**"));
+        let mut mixed = same.clone();
+        mixed[1].code_path = "MKL (branch not recorded)".into();
+        let line = provenance_line(&mixed);
+        assert!(
+            line.contains("differ") && line.contains("**MKL (branch not recorded)**: sac-s1"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn theory_figures_link_from_the_page() {
+        assert_eq!(
+            relative_to(Path::new("results/theory/figure.png"), Path::new("docs")),
+            "../results/theory/figure.png"
+        );
+        assert_eq!(relative_to(Path::new("docs/a.png"), Path::new("docs")), "a.png");
     }
 
     #[test]
@@ -689,6 +782,7 @@ mod tests {
             learning_starts: 100,
             agent,
             trainer,
+            code_path: "gemm AVX-512".into(),
         }
     }
 

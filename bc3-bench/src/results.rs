@@ -27,6 +27,41 @@ pub struct RunResults {
     pub agent: toml::Table,
     /// The `[trainer]` table of its config.
     pub trainer: toml::Table,
+    /// The matrix-product code path that ran it ([`code_path_of`] of its `summary.json`).
+    pub code_path: String,
+}
+
+/// The code path a `summary.json` records: its provenance's `kernel_code_path`, else what its
+/// older `matrix_products` line says (`MKL (branch not recorded)`, `gemm AVX-512`, `gemm (code
+/// path not recorded)`), `unfinished` without a summary; a run resumed from a checkpoint of
+/// another code path shows both (`A, then B`).
+pub fn code_path_of(summary: Option<&serde_json::Value>) -> String {
+    let Some(summary) = summary else {
+        return "unfinished".into();
+    };
+    let recorded = |v: Option<&serde_json::Value>| {
+        v.and_then(|p| p.get("kernel_code_path"))
+            .and_then(|c| c.as_str())
+            .map(str::to_owned)
+    };
+    if let Some(now) = recorded(summary.get("provenance")) {
+        return match recorded(summary.get("resumed_from_provenance")) {
+            Some(before) if before != now => format!("{before}, then {now}"),
+            _ => now,
+        };
+    }
+    let products = summary.get("matrix_products").and_then(|v| v.as_str()).unwrap_or("");
+    if products.starts_with("MKL") {
+        "MKL (branch not recorded)".into()
+    } else if products.contains("AVX-512 kernels") {
+        "gemm AVX-512".into()
+    } else if products.contains("AVX2/FMA kernels") {
+        "gemm AVX2/FMA".into()
+    } else if products.starts_with("gemm") {
+        "gemm (code path not recorded)".into()
+    } else {
+        "not recorded".into()
+    }
 }
 
 impl RunResults {
@@ -127,6 +162,9 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         .and_then(|v| v.as_integer())
         .and_then(|v| u64::try_from(v).ok())
         .unwrap_or(0);
+    let summary = fs::read_to_string(run_dir.summary())
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
     Ok(RunResults {
         algo,
         env,
@@ -136,6 +174,7 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         learning_starts,
         agent: table("agent"),
         trainer: table("trainer"),
+        code_path: code_path_of(summary.as_ref()),
     })
 }
 
@@ -228,6 +267,26 @@ pub fn algo_order(algo: &str) -> (usize, String) {
     const ORDER: [&str; 4] = ["bc3", "sac", "td3", "ddpg"];
     let i = ORDER.iter().position(|p| *p == algo).unwrap_or(ORDER.len());
     (i, algo.to_owned())
+}
+
+#[cfg(test)]
+mod code_path_tests {
+    use super::code_path_of;
+    use serde_json::json;
+
+    #[test]
+    fn the_code_path_comes_from_provenance_else_from_the_older_line() {
+        assert_eq!(code_path_of(None), "unfinished");
+        let new = json!({"provenance": {"kernel_code_path": "gemm AVX-512"}, "resumed_from_provenance": null});
+        assert_eq!(code_path_of(Some(&new)), "gemm AVX-512");
+        let resumed = json!({"provenance": {"kernel_code_path": "gemm AVX-512"},
+                             "resumed_from_provenance": {"kernel_code_path": "MKL AVX-512"}});
+        assert_eq!(code_path_of(Some(&resumed)), "MKL AVX-512, then gemm AVX-512");
+        let mkl = json!({"matrix_products": "MKL (Intel(R) oneAPI Math Kernel Library Version 2026.2)"});
+        assert_eq!(code_path_of(Some(&mkl)), "MKL (branch not recorded)");
+        let gemm = json!({"matrix_products": "gemm crate (pure Rust; MKL not found or BC3_BLAS=gemm)"});
+        assert_eq!(code_path_of(Some(&gemm)), "gemm (code path not recorded)");
+    }
 }
 
 #[cfg(test)]

@@ -8,11 +8,12 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
-use bc3_agents::{AgentBuilder, Checkpoint, EventSink, Fanout, RunConfig, TrainError, Trainer};
+use bc3_agents::{AgentBuilder, Checkpoint, EventSink, Fanout, Provenance, RunConfig, TrainError, Trainer};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
+use crate::build_info::this_build;
 use crate::run_dir::RunDir;
 use crate::run_lock::RunLock;
 use crate::sinks::files::truncate_to_marks;
@@ -230,11 +231,16 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     let mut agent =
         AgentBuilder::new(run.agent.clone()).build(env.observation_space().dim(), &space, run.trainer.seed, &device)?;
     let checkpoint_path = run_dir.checkpoint();
+    let provenance = Provenance::current(&this_build());
+    // The checkpoint's provenance when this invocation resumed one (summary.json records both).
+    let mut resumed_from: Option<Provenance> = None;
     let mut trainer = if args.resume.is_some() {
         let checkpoint = Checkpoint::load(&checkpoint_path)?;
-        if let Some(warning) = kernel_change(checkpoint.kernel.as_deref(), bc3_core::blas::kernel()) {
+        let written = checkpoint.provenance();
+        if let Some(warning) = Provenance::resume_warning(&written, &provenance) {
             eprintln!("warning: {warning}");
         }
+        resumed_from = Some(written);
         // Rows written after the checkpoint are written again from it: cut them first.
         if !checkpoint.outputs.is_empty() {
             truncate_to_marks(&run_dir, &checkpoint.outputs)?;
@@ -246,6 +252,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     } else {
         Trainer::new(run.trainer.clone(), agent.as_mut(), env.as_mut(), eval_env.as_mut())
     };
+    trainer.set_build(this_build());
     trainer.set_stop_flag(stop_on_signals()?);
     trainer.set_metrics_every(
         args.metrics_every
@@ -301,8 +308,13 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         "steps": summary.steps, "updates": summary.updates,
         "final_eval_mean": final_eval, "best_eval_mean": best,
         "evaluations": summary.evaluations,
-        // Bit-identical reruns need the same product library (MKL and the gemm crate round differently).
+        // Bit-identical reruns need the same product code path (MKL and the gemm crate, and
+        // their AVX2 and AVX-512 paths, round differently), so every summary says what ran.
         "matrix_products": bc3_core::blas::describe(),
+        "provenance": provenance,
+        // Where this invocation resumed a checkpoint: what wrote it (the run's earlier part),
+        // `null` for a run that ran start to end in one process.
+        "resumed_from_provenance": resumed_from,
         // Speed of this invocation (a resumed run counts from its resume point), evaluation included.
         "wall_seconds": wall,
         "env_steps_per_s": (summary.steps - first_step) as f64 / wall.max(1e-9),
@@ -358,30 +370,5 @@ mod tests {
                 prop_assert!(msg.contains("bc3-pendulum.toml") || msg.contains("--set"), "{}", msg);
             }
         }
-    }
-}
-
-/// The warning for resuming under another matrix-product kernel than the checkpoint's, if so.
-fn kernel_change(written: Option<&str>, now: &str) -> Option<String> {
-    let written = written?;
-    (written != now).then(|| {
-        format!(
-            "this checkpoint was written with the {written} kernel and resumes on the {now} one: the run goes on \
-             correctly but is no longer bit-identical to one that never stopped (rounding differs); run \
-             BC3_BLAS=mkl (MKL from scripts/bootstrap.sh or BC3_MKL) or BC3_BLAS=gemm to match"
-        )
-    })
-}
-
-#[cfg(test)]
-mod kernel_tests {
-    #[test]
-    fn resuming_under_another_kernel_warns() {
-        assert!(super::kernel_change(Some("MKL"), "gemm crate").is_some_and(|w| w.contains("bit-identical")));
-        assert!(super::kernel_change(Some("MKL"), "MKL").is_none());
-        assert!(
-            super::kernel_change(None, "MKL").is_none(),
-            "older checkpoints record no kernel"
-        );
     }
 }

@@ -62,6 +62,10 @@ pub struct Mkl {
     pub path: PathBuf,
     /// MKL's own version string.
     pub version: String,
+    /// The code branch MKL's dispatcher picks on this CPU (`mkl_cbwr_get_auto_branch`, e.g.
+    /// `AVX-512`, `AVX2`; `AUTO` where MKL names none, as on AMD CPUs): under CBWR AUTO this is
+    /// the kernel family its products run.
+    pub branch: String,
     _lib: libloading::Library,
 }
 
@@ -102,11 +106,16 @@ impl Mkl {
             version_fn(buf.as_mut_ptr(), buf.len() as i32);
             let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
             let version = String::from_utf8_lossy(&buf[..end]).trim().to_owned();
+            let branch = match lib.get::<unsafe extern "C" fn() -> i32>(b"MKL_CBWR_Get_Auto_Branch\0") {
+                Ok(get_branch) => cbwr_branch_name(get_branch()),
+                Err(_) => "unknown (no MKL_CBWR_Get_Auto_Branch)".to_owned(),
+            };
             let sgemm: Sgemm = *lib.get::<Sgemm>(b"cblas_sgemm\0").map_err(|e| e.to_string())?;
             Ok(Self {
                 sgemm,
                 path,
                 version,
+                branch,
                 _lib: lib,
             })
         }
@@ -147,6 +156,27 @@ impl Mkl {
         };
         true
     }
+}
+
+/// The name of an `MKL_CBWR_*` branch value (`mkl_cbwr.h`); unknown values keep their number.
+/// On AMD CPUs MKL reports `AUTO` (2): it names no instruction-set branch there.
+pub fn cbwr_branch_name(branch: i32) -> String {
+    let name = match branch {
+        2 => "AUTO",
+        3 => "COMPATIBLE",
+        4 => "SSE2",
+        6 => "SSSE3",
+        7 => "SSE4.1",
+        8 => "SSE4.2",
+        9 => "AVX",
+        10 => "AVX2",
+        11 => "AVX-512 (MIC)",
+        12 => "AVX-512",
+        13 => "AVX-512 (MIC E1)",
+        14 => "AVX-512 (E1)",
+        _ => return format!("CBWR value {branch}"),
+    };
+    name.to_owned()
 }
 
 /// BLAS view of a `[rows, cols]` operand with element strides (row, col): no-transpose with
@@ -383,14 +413,81 @@ pub fn gemm_code_path() -> &'static str {
     }
 }
 
+/// The code path this thread's products run, as the kernel itself reports it: `MKL AVX-512`
+/// (MKL's own dispatch branch), `gemm AVX-512`, `gemm AVX2/FMA`, ... Runs on different code
+/// paths round differently, so checkpoints and summaries record it and a resume compares it.
+pub fn code_path() -> String {
+    match active() {
+        Some(m) => format!("MKL {}", m.branch),
+        None => format!("gemm {}", gemm_code_path()),
+    }
+}
+
+/// The product library in use by name and version (`MKL 2026.2-Product ...`, `gemm 0.19`),
+/// without any path on this machine.
+pub fn library() -> String {
+    match active() {
+        Some(m) => format!("MKL {}", m.version),
+        None => format!("gemm {GEMM_VERSION}"),
+    }
+}
+
+/// The `gemm` crate's version bc3 is built against (the workspace's `gemm = "0.19"`, resolved in
+/// Cargo.lock; the test `gemm_version_matches_the_lock_file` keeps the two equal).
+pub const GEMM_VERSION: &str = "0.19";
+
+/// The CPU's model as CPUID reports it: the brand string with family, model and stepping
+/// (e.g. `AMD EPYC (family 25, model 17, stepping 1)`), `unknown` off x86-64. Two CPUs that
+/// differ here may run other kernels or round differently.
+pub fn cpu_model() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::__cpuid;
+        let max_extended = __cpuid(0x8000_0000).eax;
+        let brand = if max_extended >= 0x8000_0004 {
+            let bytes: Vec<u8> = (0x8000_0002u32..=0x8000_0004)
+                .flat_map(|leaf| {
+                    let r = __cpuid(leaf);
+                    [r.eax, r.ebx, r.ecx, r.edx]
+                })
+                .flat_map(u32::to_le_bytes)
+                .collect();
+            String::from_utf8_lossy(&bytes)
+                .trim_matches(char::from(0))
+                .trim()
+                .to_owned()
+        } else {
+            cpu_vendor()
+        };
+        let eax = __cpuid(1).eax;
+        let (base_family, base_model, stepping) = ((eax >> 8) & 0xf, (eax >> 4) & 0xf, eax & 0xf);
+        let family = if base_family == 0xf {
+            base_family + ((eax >> 20) & 0xff)
+        } else {
+            base_family
+        };
+        let model = if base_family == 0x6 || base_family == 0xf {
+            base_model | (((eax >> 16) & 0xf) << 4)
+        } else {
+            base_model
+        };
+        format!("{brand} (family {family}, model {model}, stepping {stepping})")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "unknown".to_owned()
+    }
+}
+
 /// One line naming the matrix-product library in use and why, for benchmark and run headers
 /// and `summary.json`.
 pub fn describe() -> String {
     match active() {
+        // The library by name and version, never by its path on this machine (results are
+        // committed and compared across machines).
         Some(m) => format!(
-            "MKL ({}, {}; LP64, sequential, {MKL_CBWR})",
-            m.version,
-            m.path.display()
+            "MKL ({}, CBWR branch {}; LP64, sequential, {MKL_CBWR})",
+            m.version, m.branch
         ),
         None => {
             let why = match (OVERRIDE.get(), requested()) {
@@ -408,6 +505,37 @@ pub fn describe() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gemm_version_matches_the_lock_file() {
+        let lock = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.lock")).expect("Cargo.lock");
+        let version = lock
+            .split("[[package]]")
+            .find(|p| p.contains("\nname = \"gemm\"\n"))
+            .and_then(|p| p.lines().find_map(|l| l.strip_prefix("version = \"")))
+            .expect("gemm in Cargo.lock");
+        assert!(
+            version.starts_with(&format!("{GEMM_VERSION}.")),
+            "Cargo.lock has gemm {version}, GEMM_VERSION says {GEMM_VERSION}"
+        );
+    }
+
+    #[test]
+    fn provenance_strings_name_no_path() {
+        for s in [describe(), code_path(), library(), cpu_model()] {
+            let absolute = s.split([' ', '(', ',', ';']).any(|token| token.starts_with('/'));
+            assert!(!absolute, "{s}");
+        }
+        assert!(cpu_model().contains("family"), "{}", cpu_model());
+    }
+
+    #[test]
+    fn cbwr_branches_have_names() {
+        assert_eq!(cbwr_branch_name(12), "AVX-512");
+        assert_eq!(cbwr_branch_name(10), "AVX2");
+        assert_eq!(cbwr_branch_name(2), "AUTO");
+        assert_eq!(cbwr_branch_name(99), "CBWR value 99");
+    }
 
     /// A naive f64 product of strided operands, the independent reference.
     fn reference(

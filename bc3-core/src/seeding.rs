@@ -49,6 +49,9 @@ pub enum Stream {
     BiasRollout = 11,
     /// The pair sample of one bias measurement (seeded from that measurement's seed).
     BiasPairs = 12,
+    /// A tabular experiment's seed (`bc3_agents::theory`): `index` 0 its initial tables, 1 its
+    /// env, behaviour and replay draws.
+    Theory = 13,
 }
 
 /// SplitMix64's output function: a bijection of u64 with full avalanche.
@@ -80,7 +83,7 @@ mod tests {
 
     use super::*;
 
-    const ALL: [Stream; 12] = [
+    const ALL: [Stream; 13] = [
         Stream::CriticInit,
         Stream::ActorInit,
         Stream::ReplaySampling,
@@ -93,11 +96,12 @@ mod tests {
         Stream::Bias,
         Stream::BiasRollout,
         Stream::BiasPairs,
+        Stream::Theory,
     ];
 
     #[test]
     fn no_two_streams_share_a_seed() {
-        // 10 run seeds x 12 purposes x 10_000 indices: 1.2M derived seeds, all distinct.
+        // 10 run seeds x 13 purposes x 10_000 indices: 1.3M derived seeds, all distinct.
         let mut seen = HashSet::new();
         for seed in 0..10 {
             for purpose in ALL {

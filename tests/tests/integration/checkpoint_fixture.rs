@@ -312,3 +312,44 @@ fn the_cpu_vendor_is_read_from_cpuid() {
         }
     }
 }
+
+/// Format 4 predates provenance: its files load with every provenance field but the kernel's
+/// name unknown (the field is defaulted, the checkpoint docs' rule for added fields), and a
+/// resume from them warns with both values.
+#[test]
+fn format_4_fixtures_load_with_unknown_provenance_and_their_resume_warns() {
+    use bc3_agents::{BuildInfo, Provenance};
+    for path in [CodePath::MklIntelAvx512, CodePath::GemmAvx2, CodePath::GemmAvx512] {
+        for preset in ["sac", "bc3"] {
+            let file = path.fixture(preset);
+            let checkpoint = Checkpoint::load(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            assert!(
+                checkpoint.provenance.is_none(),
+                "{}: format 4 has no provenance",
+                file.display()
+            );
+            let written = checkpoint.provenance();
+            assert_eq!(
+                written.kernel,
+                checkpoint.kernel.clone().expect("format 4 records the kernel")
+            );
+            for field in [
+                &written.build_commit,
+                &written.kernel_code_path,
+                &written.kernel_library,
+                &written.cpu,
+            ] {
+                assert_eq!(field, bc3_agents::provenance::UNKNOWN);
+            }
+            let now = Provenance::current(&BuildInfo::unknown());
+            let warning = Provenance::resume_warning(&written, &now).expect("unknown differs from this process");
+            assert!(
+                warning.contains(&format!(
+                    "kernel_code_path: written by unknown, resuming on {}",
+                    now.kernel_code_path
+                )),
+                "{warning}"
+            );
+        }
+    }
+}

@@ -6,6 +6,7 @@
 mod bc3_target;
 mod bias;
 mod checkpoint_fixture;
+mod committed_files;
 mod configs;
 mod custom_aggregate;
 mod determinism;

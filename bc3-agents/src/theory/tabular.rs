@@ -1,0 +1,672 @@
+//! Tabular agents with the deep agents' rules: K lookup tables learning online from a growing
+//! replay buffer, each update's target computed by bc3-core's [`Aggregate`] rules over the K
+//! members, exactly as the critic ensembles' targets are.
+//!
+//! One update draws, per member, a transition `(s, a, r, s')` from the buffer (one draw shared
+//! by all members, or a draw each: [`Draws`]), picks the greedy action at `s'` under the actor
+//! rule (`a* = argmax_a actor_rule(Q_1..K(s', a))`, the tabular analogue of an actor that
+//! maximises the aggregated critic), and moves member k's entry toward
+//! `y = r + gamma * target_rule(Q_1..K(s', a*))`. All K members update from the same tables
+//! (one simultaneous step, as one gradient step updates every critic). There are no target
+//! tables: this is Q-learning's own update, as in the paper's Theorem 5.2.
+//!
+//! Seeds run in chunks on the rayon pool; every per-seed quantity comes from the seed's own
+//! streams, so results do not depend on the chunk size or the thread count.
+
+use bc3_core::aggregate::{Aggregate, AggregateCtx, AggregateRule};
+use bc3_core::seeding::{self, Stream};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use super::mdp::FiniteMdp;
+
+/// Which transitions the K members learn from at one update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Draws {
+    /// One transition for all members (SAC's clipped double Q; BC3 with random initialisation
+    /// only).
+    Shared,
+    /// A transition per member (BC3's bagging; double Q-learning's independent updates).
+    Own,
+}
+
+/// An estimator: how many tables, which draws, which rules.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimator {
+    /// Name in tables and figures (`ddpg`, `sac-shared`, `bc3-k5`, ...).
+    pub name: String,
+    /// Tables K.
+    pub members: usize,
+    /// Shared or own draws.
+    pub draws: Draws,
+    /// The rule whose argmax is the greedy action (the actor's objective).
+    pub actor_rule: AggregateRule,
+    /// The rule that reduces the K values at the greedy action to the target's value.
+    pub target_rule: AggregateRule,
+}
+
+impl Estimator {
+    /// One table, `max_a Q(s', a)` (DDPG's critic target; Q-learning).
+    pub fn ddpg() -> Self {
+        Self::new("ddpg", 1, Draws::Shared, AggregateRule::Max)
+    }
+
+    /// Two tables and the min, on one shared draw (SAC's clipped double Q).
+    pub fn sac_shared() -> Self {
+        Self::new("sac-shared", 2, Draws::Shared, AggregateRule::Min)
+    }
+
+    /// Two tables and the min, each on its own draw (as double Q-learning updates its tables).
+    pub fn sac_own() -> Self {
+        Self::new("sac-own", 2, Draws::Own, AggregateRule::Min)
+    }
+
+    /// K tables, each on its own draw, the mean of all K at the mean's argmax (BC3).
+    pub fn bc3(members: usize) -> Self {
+        Self::new(&format!("bc3-k{members}"), members, Draws::Own, AggregateRule::Mean)
+    }
+
+    /// BC3 with one shared draw: the members differ only by their initialisation.
+    pub fn bc3_random_init(members: usize) -> Self {
+        Self::new(
+            &format!("bc3-random-init-k{members}"),
+            members,
+            Draws::Shared,
+            AggregateRule::Mean,
+        )
+    }
+
+    /// An estimator whose actor and target rules are both `rule`.
+    pub fn new(name: &str, members: usize, draws: Draws, rule: AggregateRule) -> Self {
+        Self {
+            name: name.into(),
+            members,
+            draws,
+            actor_rule: rule.clone(),
+            target_rule: rule,
+        }
+    }
+}
+
+/// How the tables start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Init {
+    /// `Q* + N(0, std^2)`, independently per member and entry: the bias that develops is the
+    /// estimator's own.
+    NearOptimal {
+        /// The noise's std.
+        std: f64,
+    },
+    /// `Q* + U(-range, range)`, independently per member and entry: far from the solution.
+    Far {
+        /// Half-width of the offset.
+        range: f64,
+    },
+}
+
+/// The step size of member k's update of `(s, a)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepSize {
+    /// A constant (the deep agents' regime: the estimates keep fluctuating).
+    Constant(f64),
+    /// `(1 + n)^-exponent` with `n` the member's earlier updates of `(s, a)`; for exponents in
+    /// (0.5, 1] the sums of Theorem 5.2's condition 6 diverge and converge as it asks.
+    Polynomial {
+        /// The exponent omega.
+        exponent: f64,
+    },
+}
+
+impl StepSize {
+    fn at(self, n: u32) -> f64 {
+        match self {
+            StepSize::Constant(a) => a,
+            StepSize::Polynomial { exponent } => (1.0 + f64::from(n)).powf(-exponent),
+        }
+    }
+}
+
+/// One experiment's schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Protocol {
+    /// Name (`bias`, `convergence`).
+    pub name: String,
+    /// Initial tables.
+    pub init: Init,
+    /// Step sizes.
+    pub step_size: StepSize,
+    /// Behaviour: with probability epsilon a uniform valid action, else the greedy one under
+    /// the actor rule.
+    pub epsilon: f64,
+    /// Env steps (one update of every member per step).
+    pub steps: usize,
+    /// Measurements, evenly spaced, after step 0.
+    pub snapshots: usize,
+}
+
+/// What one seed's tables say at a measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot {
+    /// Mean over states of `target_rule(Q(s, a*)) - Q*(s, a*)` at the greedy `a*`: the
+    /// estimator's bias at the action it would pick.
+    pub bias: f64,
+    /// Mean over states of `target_rule(Q(s, a*)) - V*(s)`.
+    pub bias_vs_v_star: f64,
+    /// `max |Q_k(s, a) - Q*(s, a)|` over members and valid pairs.
+    pub max_error: f64,
+    /// Mean over valid pairs of the across-member std (ddof 1); NaN for K = 1.
+    pub member_std: f64,
+}
+
+/// Every seed's measurements: `snapshots[t][i]` is seed i at `steps[t]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curves {
+    /// The env step of each measurement (0 first).
+    pub steps: Vec<usize>,
+    /// Per measurement, per seed.
+    pub snapshots: Vec<Vec<Snapshot>>,
+}
+
+impl Curves {
+    /// One metric over seeds at measurement `t`.
+    pub fn metric(&self, t: usize, f: impl Fn(&Snapshot) -> f64) -> Vec<f64> {
+        self.snapshots[t].iter().map(f).collect()
+    }
+
+    /// Per seed, the mean of a metric over the measurements in the run's second half (after
+    /// the bias has settled).
+    pub fn late_mean(&self, f: impl Fn(&Snapshot) -> f64) -> Vec<f64> {
+        let last = self.steps.last().copied().unwrap_or(0);
+        let late: Vec<usize> = (0..self.steps.len()).filter(|&t| 2 * self.steps[t] > last).collect();
+        let seeds = self.snapshots.first().map_or(0, Vec::len);
+        (0..seeds)
+            .map(|i| late.iter().map(|&t| f(&self.snapshots[t][i])).sum::<f64>() / late.len().max(1) as f64)
+            .collect()
+    }
+}
+
+/// Why a tabular run cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TheoryError {
+    /// The estimator or protocol is not usable.
+    #[error("invalid tabular experiment: {0}")]
+    Invalid(String),
+}
+
+/// Runs `estimator` under `protocol` on `mdp` for every seed in `seeds`, in chunks of
+/// `chunk` seeds on the rayon pool, aggregating on `device`.
+pub fn run(
+    mdp: &FiniteMdp,
+    q_star: &[f64],
+    estimator: &Estimator,
+    protocol: &Protocol,
+    seeds: &[u64],
+    chunk: usize,
+    device: &Device,
+) -> Result<Curves, TheoryError> {
+    if estimator.members == 0 {
+        return Err(TheoryError::Invalid(format!(
+            "{}: members must be >= 1",
+            estimator.name
+        )));
+    }
+    for rule in [&estimator.actor_rule, &estimator.target_rule] {
+        rule.validate(estimator.members)
+            .map_err(|e| TheoryError::Invalid(format!("{}: {e}", estimator.name)))?;
+    }
+    if protocol.steps == 0 || protocol.snapshots == 0 {
+        return Err(TheoryError::Invalid(format!(
+            "{}: steps and snapshots must be >= 1",
+            protocol.name
+        )));
+    }
+    if mdp.states() > usize::from(u16::MAX) || q_star.len() != mdp.states() * mdp.max_actions() {
+        return Err(TheoryError::Invalid(format!("{}: tables do not fit", mdp.name)));
+    }
+    let steps: Vec<usize> = std::iter::once(0)
+        .chain((1..=protocol.snapshots).map(|t| t * protocol.steps / protocol.snapshots))
+        .collect();
+    let parts: Vec<Vec<Vec<Snapshot>>> = seeds
+        .par_chunks(chunk.max(1))
+        .map(|part| Chunk::new(mdp, q_star, estimator, protocol, part).run(&steps, device))
+        .collect();
+    let snapshots = (0..steps.len())
+        .map(|t| parts.iter().flat_map(|p| p[t].iter().copied()).collect())
+        .collect();
+    Ok(Curves { steps, snapshots })
+}
+
+/// Marks a terminal next state in the buffer.
+const TERMINAL: u16 = u16::MAX;
+
+/// A chunk of seeds learning side by side, so that each aggregation is one tensor call.
+struct Chunk<'a> {
+    mdp: &'a FiniteMdp,
+    q_star: &'a [f64],
+    estimator: &'a Estimator,
+    protocol: &'a Protocol,
+    /// `[seeds, K, S * W]`.
+    tables: Vec<f64>,
+    /// Updates so far of each entry, same layout.
+    counts: Vec<u32>,
+    /// Per seed: its stream, current state and steps into the episode.
+    rngs: Vec<ChaCha8Rng>,
+    state: Vec<usize>,
+    episode_len: Vec<usize>,
+    /// Per seed, the buffer as struct of arrays: `(s, a, r, s' or TERMINAL)`.
+    buf_s: Vec<Vec<u16>>,
+    buf_a: Vec<Vec<u16>>,
+    buf_r: Vec<Vec<f64>>,
+    buf_next: Vec<Vec<u16>>,
+    ctx: AggregateCtx,
+}
+
+impl<'a> Chunk<'a> {
+    fn new(
+        mdp: &'a FiniteMdp,
+        q_star: &'a [f64],
+        estimator: &'a Estimator,
+        protocol: &'a Protocol,
+        seeds: &[u64],
+    ) -> Self {
+        let (k, sw) = (estimator.members, q_star.len());
+        let mut tables = Vec::with_capacity(seeds.len() * k * sw);
+        let mut rngs = Vec::with_capacity(seeds.len());
+        let mut state = Vec::with_capacity(seeds.len());
+        for &seed in seeds {
+            // The initial tables from their own stream, so that every estimator with K members
+            // starts member k from the same table at the same seed.
+            let mut init = seeding::rng(seed, Stream::Theory, 0);
+            for _ in 0..k {
+                for &q in q_star {
+                    tables.push(
+                        q + match protocol.init {
+                            Init::NearOptimal { std } => Normal::new(0.0, std).expect("a finite std").sample(&mut init),
+                            Init::Far { range } => init.random_range(-range..=range),
+                        },
+                    );
+                }
+            }
+            let mut rng = seeding::rng(seed, Stream::Theory, 1);
+            state.push(mdp.reset(&mut rng));
+            rngs.push(rng);
+        }
+        let n = seeds.len();
+        let cap = protocol.steps;
+        Self {
+            mdp,
+            q_star,
+            estimator,
+            protocol,
+            counts: vec![0; tables.len()],
+            tables,
+            rngs,
+            state,
+            episode_len: vec![0; n],
+            buf_s: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            buf_a: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            buf_r: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            buf_next: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            ctx: AggregateCtx::new(seeds.first().copied().unwrap_or(0)),
+        }
+    }
+
+    fn seeds(&self) -> usize {
+        self.rngs.len()
+    }
+
+    fn run(mut self, steps: &[usize], device: &Device) -> Vec<Vec<Snapshot>> {
+        let mut out = Vec::with_capacity(steps.len());
+        let mut done = 0;
+        for &until in steps {
+            while done < until {
+                self.step(device);
+                done += 1;
+            }
+            out.push(self.measure(device));
+        }
+        out
+    }
+
+    /// Both rules at every action of the given states: `(actor, target)` values, each
+    /// `[rows, W]` flattened, where row r is seed `seed_of(r)` at state `states[r]`.
+    fn aggregated(
+        &mut self,
+        states: &[usize],
+        seed_of: &dyn Fn(usize) -> usize,
+        device: &Device,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (k, w, sw) = (self.estimator.members, self.mdp.max_actions(), self.q_star.len());
+        let m = states.len() * w;
+        let mut values = vec![0f32; k * m];
+        for (r, &s) in states.iter().enumerate() {
+            let seed = seed_of(r);
+            for j in 0..k {
+                let table = &self.tables[(seed * k + j) * sw..][..sw];
+                for a in 0..w {
+                    values[j * m + r * w + a] = table[s * w + a] as f32;
+                }
+            }
+        }
+        let q = Tensor::<2>::from_data(TensorData::new(values, [k, m]), device);
+        let read = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().expect("f32 aggregates");
+        let actor = read(self.estimator.actor_rule.aggregate(q.clone(), &mut self.ctx));
+        let target = if self.estimator.target_rule == self.estimator.actor_rule {
+            actor.clone()
+        } else {
+            read(self.estimator.target_rule.aggregate(q, &mut self.ctx))
+        };
+        (actor, target)
+    }
+
+    /// The greedy action of row `r` (at `state`) under `actor` values, over valid actions.
+    fn greedy(&self, actor: &[f32], r: usize, state: usize) -> usize {
+        let w = self.mdp.max_actions();
+        let row = &actor[r * w..][..self.mdp.actions[state]];
+        // First maximum: ties go to the lowest action, deterministically.
+        let mut best = 0;
+        for (a, &v) in row.iter().enumerate() {
+            if v > row[best] {
+                best = a;
+            }
+        }
+        best
+    }
+
+    fn step(&mut self, device: &Device) {
+        let n = self.seeds();
+        // Act.
+        let greedy: Vec<usize> = if self.protocol.epsilon < 1.0 {
+            let states = self.state.clone();
+            let (actor, _) = self.aggregated(&states, &|r| r, device);
+            (0..n).map(|i| self.greedy(&actor, i, states[i])).collect()
+        } else {
+            vec![0; n]
+        };
+        for (i, &greedy) in greedy.iter().enumerate() {
+            let rng = &mut self.rngs[i];
+            let s = self.state[i];
+            let a = if rng.random::<f64>() < self.protocol.epsilon {
+                rng.random_range(0..self.mdp.actions[s])
+            } else {
+                greedy
+            };
+            let (r, next) = self.mdp.step(s, a, rng);
+            self.buf_s[i].push(s as u16);
+            self.buf_a[i].push(a as u16);
+            self.buf_r[i].push(r);
+            self.buf_next[i].push(next.map_or(TERMINAL, |x| x as u16));
+            self.episode_len[i] += 1;
+            let truncated = self.mdp.horizon > 0 && self.episode_len[i] >= self.mdp.horizon;
+            match next {
+                Some(x) if !truncated => self.state[i] = x,
+                _ => {
+                    self.state[i] = self.mdp.reset(rng);
+                    self.episode_len[i] = 0;
+                }
+            }
+        }
+        self.update(device);
+    }
+
+    /// One update of every member of every seed.
+    fn update(&mut self, device: &Device) {
+        let (n, k, w, sw) = (
+            self.seeds(),
+            self.estimator.members,
+            self.mdp.max_actions(),
+            self.q_star.len(),
+        );
+        let draws = match self.estimator.draws {
+            Draws::Shared => 1,
+            Draws::Own => k,
+        };
+        // Draw (i, d) -> buffer index.
+        let mut picks = Vec::with_capacity(n * draws);
+        for i in 0..n {
+            let len = self.buf_s[i].len();
+            for _ in 0..draws {
+                picks.push(self.rngs[i].random_range(0..len));
+            }
+        }
+        let next: Vec<u16> = picks
+            .iter()
+            .enumerate()
+            .map(|(row, &p)| self.buf_next[row / draws][p])
+            .collect();
+        let states: Vec<usize> = next
+            .iter()
+            .map(|&x| if x == TERMINAL { 0 } else { usize::from(x) })
+            .collect();
+        let (actor, target) = self.aggregated(&states, &|r| r / draws, device);
+        let gamma = self.mdp.gamma;
+        let mut targets = Vec::with_capacity(picks.len());
+        for (row, &p) in picks.iter().enumerate() {
+            let r = self.buf_r[row / draws][p];
+            let y = if next[row] == TERMINAL {
+                r
+            } else {
+                let a_star = self.greedy(&actor, row, states[row]);
+                r + gamma * f64::from(target[row * w + a_star])
+            };
+            targets.push(y);
+        }
+        for i in 0..n {
+            for j in 0..k {
+                let d = if draws == 1 { 0 } else { j };
+                let (row, p) = (i * draws + d, picks[i * draws + d]);
+                let (s, a) = (usize::from(self.buf_s[i][p]), usize::from(self.buf_a[i][p]));
+                let at = (i * k + j) * sw + s * w + a;
+                let alpha = self.protocol.step_size.at(self.counts[at]);
+                self.counts[at] += 1;
+                self.tables[at] += alpha * (targets[row] - self.tables[at]);
+            }
+        }
+    }
+
+    fn measure(&mut self, device: &Device) -> Vec<Snapshot> {
+        let (n, k, w, sw) = (
+            self.seeds(),
+            self.estimator.members,
+            self.mdp.max_actions(),
+            self.q_star.len(),
+        );
+        let s_count = self.mdp.states();
+        let states: Vec<usize> = (0..n * s_count).map(|r| r % s_count).collect();
+        let (actor, target) = self.aggregated(&states, &|r| r / s_count, device);
+        let v_star = self.mdp.v_star(self.q_star);
+        (0..n)
+            .map(|i| {
+                let (mut bias, mut bias_v) = (0.0, 0.0);
+                for s in 0..s_count {
+                    let row = i * s_count + s;
+                    let a = self.greedy(&actor, row, s);
+                    let t = f64::from(target[row * w + a]);
+                    bias += t - self.q_star[s * w + a];
+                    bias_v += t - v_star[s];
+                }
+                let (mut max_error, mut std_sum, mut pairs) = (0.0f64, 0.0, 0usize);
+                for s in 0..s_count {
+                    for a in 0..self.mdp.actions[s] {
+                        let e = s * w + a;
+                        let member = |j: usize| self.tables[(i * k + j) * sw + e];
+                        for j in 0..k {
+                            max_error = max_error.max((member(j) - self.q_star[e]).abs());
+                        }
+                        if k > 1 {
+                            let values: Vec<f64> = (0..k).map(member).collect();
+                            std_sum += bc3_core::stats::sample_var(&values).sqrt();
+                        }
+                        pairs += 1;
+                    }
+                }
+                Snapshot {
+                    bias: bias / s_count as f64,
+                    bias_vs_v_star: bias_v / s_count as f64,
+                    max_error,
+                    member_std: if k > 1 { std_sum / pairs as f64 } else { f64::NAN },
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn device() -> Device {
+        Device::flex()
+    }
+
+    fn seeds(n: u64) -> Vec<u64> {
+        (0..n).collect()
+    }
+
+    #[test]
+    fn q_learning_converges_on_a_deterministic_mdp() {
+        // A two-state loop with an exit: exact Q* by hand is not needed, value iteration's is.
+        let mdp = FiniteMdp::deterministic(
+            "loop",
+            &[vec![Some(1), None], vec![Some(0), Some(1)]],
+            &[vec![0.5, 1.0], vec![0.0, 0.2]],
+            0.9,
+        );
+        let q_star = mdp.q_star(1e-12);
+        let protocol = Protocol {
+            name: "convergence".into(),
+            init: Init::Far { range: 5.0 },
+            step_size: StepSize::Polynomial { exponent: 0.8 },
+            epsilon: 1.0,
+            steps: 4000,
+            snapshots: 4,
+        };
+        let curves = run(&mdp, &q_star, &Estimator::ddpg(), &protocol, &seeds(8), 3, &device()).expect("runs");
+        let start = curves.metric(0, |s| s.max_error);
+        let end = curves.metric(4, |s| s.max_error);
+        assert!(start.iter().all(|&e| e > 0.5), "{start:?}");
+        assert!(
+            end.iter().all(|&e| e < 1e-3),
+            "Q-learning converges without noise: {end:?}"
+        );
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_chunk_size() {
+        let mdp = FiniteMdp::random(5, 3, 2, 1.0, 0.9, 20, 1);
+        let q_star = mdp.q_star(1e-12);
+        let protocol = Protocol {
+            name: "bias".into(),
+            init: Init::NearOptimal { std: 0.1 },
+            step_size: StepSize::Constant(0.1),
+            epsilon: 0.2,
+            steps: 200,
+            snapshots: 2,
+        };
+        let est = Estimator::bc3(3);
+        let a = run(&mdp, &q_star, &est, &protocol, &seeds(6), 6, &device()).expect("runs");
+        let b = run(&mdp, &q_star, &est, &protocol, &seeds(6), 1, &device()).expect("runs");
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn shared_draws_collapse_the_members_and_own_draws_do_not() {
+        let mdp = FiniteMdp::random(5, 2, 2, 1.0, 0.9, 20, 2);
+        let q_star = mdp.q_star(1e-12);
+        let protocol = Protocol {
+            name: "bias".into(),
+            init: Init::NearOptimal { std: 0.1 },
+            step_size: StepSize::Constant(0.1),
+            epsilon: 1.0,
+            steps: 1500,
+            snapshots: 1,
+        };
+        let shared = run(
+            &mdp,
+            &q_star,
+            &Estimator::bc3_random_init(5),
+            &protocol,
+            &seeds(4),
+            4,
+            &device(),
+        )
+        .expect("runs");
+        let own = run(&mdp, &q_star, &Estimator::bc3(5), &protocol, &seeds(4), 4, &device()).expect("runs");
+        let start = bc3_core::stats::mean(&shared.metric(0, |s| s.member_std));
+        let shared_end = bc3_core::stats::mean(&shared.metric(1, |s| s.member_std));
+        let own_end = bc3_core::stats::mean(&own.metric(1, |s| s.member_std));
+        assert!((start - 0.1).abs() < 0.03, "the initial noise's std: {start}");
+        // Every shared update shrinks a pair's member differences by (1 - alpha).
+        assert!(shared_end < 1e-3 * start, "{shared_end}");
+        assert!(own_end > 0.1 * start, "own draws keep the members apart: {own_end}");
+    }
+
+    #[test]
+    fn the_bc3_target_reads_all_k_members() {
+        // One state whose only action terminates with reward 0 and one that loops: with the
+        // tables fixed by hand, a single update's target must be the mean over all K members.
+        let mdp = FiniteMdp::deterministic("two", &[vec![Some(1)], vec![None]], &[vec![0.0], vec![0.0]], 1.0);
+        let q_star = mdp.q_star(1e-12);
+        let est = Estimator::bc3(3);
+        let protocol = Protocol {
+            name: "t".into(),
+            init: Init::NearOptimal { std: 1e-9 },
+            step_size: StepSize::Constant(1.0),
+            epsilon: 1.0,
+            steps: 1,
+            snapshots: 1,
+        };
+        let mut chunk = Chunk::new(&mdp, &q_star, &est, &protocol, &[0]);
+        // Member tables for (state 1, action 0): 3, 6, 9 (mean 6, min 3, max 9).
+        for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
+            chunk.tables[j * 2 + 1] = v;
+        }
+        chunk.buf_s[0].push(0);
+        chunk.buf_a[0].push(0);
+        chunk.buf_r[0].push(1.0);
+        chunk.buf_next[0].push(1);
+        chunk.update(&device());
+        for j in 0..3 {
+            // alpha = 1: the entry becomes the target r + gamma * mean = 1 + 6.
+            assert!(
+                (chunk.tables[j * 2] - 7.0).abs() < 1e-6,
+                "member {j}: {}",
+                chunk.tables[j * 2]
+            );
+        }
+        // The same with min: SAC's target reads the smallest.
+        let est = Estimator::new("min3", 3, Draws::Own, AggregateRule::Min);
+        let mut chunk = Chunk::new(&mdp, &q_star, &est, &protocol, &[0]);
+        for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
+            chunk.tables[j * 2 + 1] = v;
+        }
+        chunk.buf_s[0].push(0);
+        chunk.buf_a[0].push(0);
+        chunk.buf_r[0].push(1.0);
+        chunk.buf_next[0].push(1);
+        chunk.update(&device());
+        assert!((chunk.tables[0] - 4.0).abs() < 1e-6, "{}", chunk.tables[0]);
+    }
+
+    #[test]
+    fn bad_estimators_are_refused() {
+        let mdp = FiniteMdp::maximisation_bias(4);
+        let q_star = mdp.q_star(1e-12);
+        let protocol = Protocol {
+            name: "t".into(),
+            init: Init::NearOptimal { std: 0.1 },
+            step_size: StepSize::Constant(0.1),
+            epsilon: 0.1,
+            steps: 10,
+            snapshots: 1,
+        };
+        let zero = Estimator::new("none", 0, Draws::Own, AggregateRule::Mean);
+        assert!(run(&mdp, &q_star, &zero, &protocol, &[0], 1, &device()).is_err());
+        let redq = Estimator::new("redq", 2, Draws::Own, AggregateRule::SubsetMin { m: 3 });
+        let e = run(&mdp, &q_star, &redq, &protocol, &[0], 1, &device()).unwrap_err();
+        assert!(e.to_string().contains("redq(3)"), "{e}");
+    }
+}

@@ -1,0 +1,391 @@
+//! `theory`: the paper's Theorems 3.1, 3.2 and 5.2 on finite MDPs (`bc3_agents::theory`),
+//! over many seeds, into `results/theory/`: `curves.csv` (mean and 95% interval over seeds at
+//! every measurement), `verdicts.json`, `theory.md` (the verdict tables), `summary.json`
+//! (settings, provenance, wall time) and `figure.{png,svg}`.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use bc3_agents::Provenance;
+use bc3_agents::theory::{Cell, Comparison, Convergence, Draws, SuiteConfig, Verdicts, run_suite, verdicts};
+use bc3_core::burn::tensor::Device;
+use bc3_core::{stats, write_atomic};
+use clap::Args;
+
+use crate::build_info::this_build;
+use crate::plot::{Panel, Series, register_font, write_figure};
+
+/// Arguments of `theory`.
+#[derive(Debug, Args)]
+pub struct TheoryArgs {
+    /// Output directory.
+    #[arg(long, default_value = "results/theory")]
+    out: PathBuf,
+    /// Seeds per (MDP, estimator, protocol).
+    #[arg(long, default_value_t = 1000)]
+    seeds: u64,
+    /// Env steps of the bias protocol (Theorems 3.1, 3.2).
+    #[arg(long, default_value_t = 3000)]
+    bias_steps: usize,
+    /// Env steps of the convergence protocol (Theorem 5.2).
+    #[arg(long, default_value_t = 20000)]
+    convergence_steps: usize,
+    /// Ensemble sizes of BC3, comma-separated.
+    #[arg(long, default_value = "2,5,7", value_delimiter = ',')]
+    members: Vec<usize>,
+    /// Reward-noise stds of the random MDPs, comma-separated.
+    #[arg(long, default_value = "0.5,1,2", value_delimiter = ',')]
+    noise: Vec<f64>,
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+/// Runs the command.
+pub fn run(args: &TheoryArgs) -> Result<()> {
+    if args.seeds < 2 {
+        bail!("--seeds {}: need at least 2 seeds for any interval", args.seeds);
+    }
+    if args.members.iter().any(|&k| k < 2) {
+        bail!("--members {:?}: BC3's ensembles need K >= 2", args.members);
+    }
+    if args.noise.iter().any(|&n| !(n.is_finite() && n > 0.0)) {
+        bail!("--noise {:?}: reward-noise stds must be finite and > 0", args.noise);
+    }
+    if args.bias_steps < 2 || args.convergence_steps < 2 {
+        bail!("--bias-steps and --convergence-steps must be >= 2");
+    }
+    let config = SuiteConfig {
+        seeds: args.seeds,
+        bias_steps: args.bias_steps,
+        convergence_steps: args.convergence_steps,
+        noise_levels: args.noise.clone(),
+        members: args.members.clone(),
+        ..SuiteConfig::default()
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let started = Instant::now();
+    let device = Device::flex();
+    let cells = crate::train::with_threads(args.threads, || {
+        run_suite(&config, &device, |cell| {
+            eprintln!(
+                "theory: {} / {} / {} ({} seeds) done at {:.0} s",
+                cell.mdp,
+                cell.protocol,
+                cell.estimator.name,
+                config.seeds,
+                started.elapsed().as_secs_f64()
+            );
+        })
+        .map_err(anyhow::Error::from)
+    })?;
+    let verdicts = verdicts(&config, &cells);
+    let wall = started.elapsed().as_secs_f64();
+
+    write_atomic(&args.out.join("curves.csv"), curves_csv(&cells)?.as_slice())?;
+    write_atomic(
+        &args.out.join("verdicts.json"),
+        serde_json::to_string_pretty(&verdicts)?.as_bytes(),
+    )?;
+    let summary = serde_json::json!({
+        "command": format!(
+            "bc3-bench theory --seeds {} --bias-steps {} --convergence-steps {} --members {} --noise {}",
+            args.seeds, args.bias_steps, args.convergence_steps, join(&args.members), join(&args.noise)
+        ),
+        "seeds": args.seeds,
+        "mdps": bc3_agents::theory::suite::mdps(&config).iter().map(|m| m.name.clone()).collect::<Vec<_>>(),
+        "protocols": format!("{:?}", bc3_agents::theory::suite::protocols(&config)),
+        "provenance": Provenance::current(&this_build()),
+        "threads": rayon::current_num_threads(),
+        "wall_seconds": wall,
+    });
+    write_atomic(
+        &args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    write_atomic(&args.out.join("theory.md"), page(&config, &verdicts, wall).as_bytes())?;
+    register_font()?;
+    figure(&args.out, &cells, &config)?;
+    println!(
+        "theory: {} cells in {wall:.0} s; results in {}",
+        cells.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn join<T: std::fmt::Display>(v: &[T]) -> String {
+    v.iter().map(ToString::to_string).collect::<Vec<_>>().join(",")
+}
+
+/// One row per (cell, measurement): mean and 95% half-width over seeds of every metric.
+fn curves_csv(cells: &[Cell]) -> Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "mdp",
+        "protocol",
+        "estimator",
+        "members",
+        "draws",
+        "step",
+        "seeds",
+        "bias_mean",
+        "bias_ci95",
+        "bias_vs_v_star_mean",
+        "bias_vs_v_star_ci95",
+        "max_error_mean",
+        "max_error_ci95",
+        "member_std_ddof1_mean",
+        "member_std_ddof1_ci95",
+    ])?;
+    for c in cells {
+        for (t, &step) in c.curves.steps.iter().enumerate() {
+            let cell = |f: &dyn Fn(&bc3_agents::theory::Snapshot) -> f64| {
+                let v = c.curves.metric(t, f);
+                [fmt(stats::mean(&v)), stats::ci95(&v).map_or_else(String::new, fmt)]
+            };
+            let mut row = vec![
+                c.mdp.clone(),
+                c.protocol.clone(),
+                c.estimator.name.clone(),
+                c.estimator.members.to_string(),
+                match c.estimator.draws {
+                    Draws::Shared => "shared".into(),
+                    Draws::Own => "own".into(),
+                },
+                step.to_string(),
+                c.curves.snapshots[t].len().to_string(),
+            ];
+            row.extend(cell(&|s| s.bias));
+            row.extend(cell(&|s| s.bias_vs_v_star));
+            row.extend(cell(&|s| s.max_error));
+            if c.estimator.members > 1 {
+                row.extend(cell(&|s| s.member_std));
+            } else {
+                row.extend([String::new(), String::new()]);
+            }
+            w.write_record(&row)?;
+        }
+    }
+    Ok(w.into_inner().context("writing curves.csv")?)
+}
+
+fn fmt(x: f64) -> String {
+    format!("{x:.6e}")
+}
+
+fn interval(c: &Comparison) -> String {
+    if c.interval.0.is_finite() {
+        format!("{:+.4} [{:+.4}, {:+.4}]", c.difference, c.interval.0, c.interval.1)
+    } else {
+        format!("{:+.4} (no interval)", c.difference)
+    }
+}
+
+fn comparisons_table(md: &mut String, rows: &[&Comparison]) {
+    md.push_str("| claim | MDP | left (mean, seeds) | right (mean, seeds) | difference [95% interval] | verdict |\n|---|---|---|---|---|---|\n");
+    for c in rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} {:+.4} (n = {}) | {} {:+.4} (n = {}) | {} | **{}** |",
+            c.claim,
+            c.mdp,
+            c.left.0,
+            c.left.1,
+            c.left.2,
+            c.right.0,
+            c.right.1,
+            c.right.2,
+            interval(c),
+            c.outcome.label()
+        );
+    }
+    md.push('\n');
+}
+
+fn tally(rows: &[&Comparison]) -> String {
+    let count = |label: &str| rows.iter().filter(|c| c.outcome.label() == label).count();
+    format!(
+        "{} comparisons: {} hold, {} fail, {} too short to tell, {} without a verdict.",
+        rows.len(),
+        count("holds"),
+        count("fails"),
+        count("too short to tell"),
+        count("no verdict")
+    )
+}
+
+/// The Markdown page: settings, then each theorem's table with its tally.
+fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
+    let mut md = String::new();
+    let _ = write!(
+        md,
+        "# The theorems in finite MDPs\n\n\
+         Generated by `bc3-bench theory --seeds {seeds} --bias-steps {bias} --convergence-steps {conv}` \
+         ({wall:.0} s on this machine); do not edit by hand. Q* is exact (value iteration to 1e-12). \
+         Each cell is {seeds} seeds of tabular agents learning online from a growing replay buffer \
+         (one update of every member per env step, uniform draws from the buffer), their targets \
+         computed by bc3-core's own `Aggregate` rules:\n\n\
+         - **ddpg**: one table, target `max_a Q(s', a)` (Q-learning);\n\
+         - **sac-shared** / **sac-own**: two tables, target `max_a min(Q1, Q2)(s', a)`, on one shared \
+           draw per update (SAC's clipped double Q) or a draw each (as double Q-learning updates);\n\
+         - **bc3-kK**: K tables, each on its own draw, target the mean of all K at the mean's argmax;\n\
+         - **bc3-random-init-kK**: the same on one shared draw (the members differ only by their \
+           initialisation).\n\n\
+         MDPs: `max-bias` is Sutton and Barto's Example 6.7 (B has 10 actions with reward N(-0.1, 1), \
+         undiscounted); `random-20x5-noiseσ` is one random MDP (20 states, 5 actions, 3 successors \
+         per pair, mean rewards U(-1, 1), gamma 0.9, episodes of 50 steps, MDP seed 0) with Gaussian \
+         reward noise σ.\n\n\
+         Protocols:\n\n\
+         - **bias** (Theorems 3.1, 3.2): tables start at Q* + N(0, 0.1²) per member and entry, constant \
+           step 0.1 (the deep agents' regime), epsilon-greedy behaviour (0.1) on the actor rule, \
+           {bias} steps. The statistic is each seed's **greedy value's bias**, the mean over states of \
+           `target_rule(Q(s, a*)) - Q*(s, a*)` at the greedy `a*`, averaged over the run's second half.\n\
+         - **convergence** (Theorem 5.2): tables start at Q* + U(-10, 10), step `(1 + n)^-0.8` per member \
+           and pair (condition 6: the sum diverges, the sum of squares converges), uniform behaviour \
+           (condition 1), {conv} steps. The statistic is `max |Q_k - Q*|` over members and pairs.\n\n\
+         Verdicts: a claim **holds** where the 95% interval of the difference lies above 0, **fails** \
+         where it lies below, and is **too short to tell** where it contains 0; zero variance gives no \
+         verdict. Signed biases use Welch's t interval; \"closer to Q*\" compares the groups' |mean \
+         bias| with a percentile bootstrap over seeds (2000 resamples, fixed seed). Member stds are \
+         ddof 1, so K = 2 and K = 7 compare.\n\n",
+        seeds = config.seeds,
+        bias = config.bias_steps,
+        conv = config.convergence_steps,
+    );
+    let group =
+        |prefix: &str| -> Vec<&Comparison> { v.comparisons.iter().filter(|c| c.claim.starts_with(prefix)).collect() };
+    for (title, prefix, note) in [
+        (
+            "Theorem 3.1: bias(DDPG) >= bias(BC3)",
+            "Theorem 3.1",
+            "The paper's signed ordering: a single table's max overestimates more than the mean of K bagged tables.",
+        ),
+        (
+            "Theorem 3.2: bias(BC3) >= bias(SAC)",
+            "Theorem 3.2",
+            "The mean of K tables sits above the min of two, with either draw mode for SAC.",
+        ),
+        (
+            "BC3 closest to Q* (the paper's Figure 1 reading)",
+            "bc3-",
+            "Right minus left of the groups' |mean bias|: positive where BC3's bias is the smaller in size.",
+        ),
+        (
+            "Mechanism: bagging keeps the members apart",
+            "Mechanism",
+            "Across-member std (ddof 1), averaged over the run's second half: own draws against one shared draw.",
+        ),
+        (
+            "Collapse: does the min of two tables on shared draws become one table?",
+            "Collapse",
+            "With one shared draw both tables move toward the same target, so their differences shrink by (1 - step) at every update of a pair.",
+        ),
+    ] {
+        let rows = group(prefix);
+        let _ = write!(md, "## {title}\n\n{note} {}\n\n", tally(&rows));
+        comparisons_table(&mut md, &rows);
+    }
+    let _ = write!(
+        md,
+        "## Theorem 5.2: BC3 converges to Q*\n\n\
+         Holds where the log-log slope of `max |Q - Q*|` over the run's second half is below 0 (its 95% \
+         interval) and the end error is below {ratio}% of the start error (the interval's upper end); \
+         fails where the slope's interval lies above 0. A finite run can only show the error still \
+         falling; the other estimators are shown for reference.\n\n\
+         | MDP | estimator | seeds | start error | end error | end / start | late slope | end member std | verdict |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+        ratio = bc3_agents::theory::verdict::CONVERGED_RATIO * 100.0
+    );
+    for c in &v.convergence {
+        let _ = writeln!(md, "{}", convergence_row(c));
+    }
+    md.push_str("\n![theory figure](figure.png)\n");
+    md
+}
+
+fn convergence_row(c: &Convergence) -> String {
+    format!(
+        "| {} | {} | {} | {:.3} | {:.4} ± {:.4} | {:.4} ± {:.4} | {:.3} ± {:.3} | {} | **{}** |",
+        c.mdp,
+        c.estimator,
+        c.seeds,
+        c.start_error,
+        c.end_error.0,
+        c.end_error.1,
+        c.ratio.0,
+        c.ratio.1,
+        c.slope.0,
+        c.slope.1,
+        if c.end_member_std.is_finite() {
+            format!("{:.4}", c.end_member_std)
+        } else {
+            "-".into()
+        },
+        c.outcome.label()
+    )
+}
+
+/// Bias over time (bias protocol) and log10 max error (convergence protocol) per MDP.
+fn figure(out: &std::path::Path, cells: &[Cell], config: &SuiteConfig) -> Result<()> {
+    let names: Vec<String> = std::iter::once("ddpg".to_owned())
+        .chain(["sac-shared", "sac-own"].map(String::from))
+        .chain(
+            config
+                .members
+                .iter()
+                .filter(|&&k| k == 5 || config.members.len() == 1)
+                .flat_map(|k| [format!("bc3-k{k}"), format!("bc3-random-init-k{k}")]),
+        )
+        .collect();
+    let mut panels = Vec::new();
+    for (protocol, label) in [("bias", "greedy value's bias"), ("convergence", "log10 max |Q - Q*|")] {
+        for mdp in bc3_agents::theory::suite::mdps(config) {
+            let series = names
+                .iter()
+                .enumerate()
+                .filter_map(|(colour, name)| {
+                    let c = cells
+                        .iter()
+                        .find(|c| c.mdp == mdp.name && c.protocol == protocol && &c.estimator.name == name)?;
+                    let points = c
+                        .curves
+                        .steps
+                        .iter()
+                        .enumerate()
+                        .map(|(t, &step)| {
+                            let v = if protocol == "bias" {
+                                c.curves.metric(t, |s| s.bias)
+                            } else {
+                                c.curves.metric(t, |s| s.max_error.max(1e-12).log10())
+                            };
+                            (step as f64, stats::mean(&v), stats::ci95_half_width(&v))
+                        })
+                        .collect();
+                    Some(Series {
+                        label: name.clone(),
+                        colour,
+                        points,
+                    })
+                })
+                .collect();
+            panels.push(Panel {
+                title: format!("{} — {label}", mdp.name),
+                series,
+            });
+        }
+    }
+    write_figure(
+        &out.join("figure"),
+        &format!(
+            "Tabular agents on the deep agents' rules ({} seeds, 95% intervals)",
+            config.seeds
+        ),
+        &panels,
+        "env steps",
+        "",
+        false,
+    )
+}
