@@ -13,8 +13,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use crate::plot::plot_runs;
-use bc3_core::stats;
 use bc3_core::write_atomic;
+use bc3_core::{bootstrap, stats};
 
 use crate::results::{RunResults, algo_order, find_runs};
 
@@ -39,6 +39,15 @@ fn ci(values: &[f64]) -> (f64, Option<f64>) {
     (stats::mean(values), stats::ci95(values))
 }
 
+/// [`fmt_ci`] of per-seed values, saying so when there are none.
+fn fmt_values(values: &[f64], digits: usize) -> String {
+    if values.is_empty() {
+        "no seeds".into()
+    } else {
+        fmt_ci(ci(values), digits)
+    }
+}
+
 fn fmt_ci((m, h): (f64, Option<f64>), digits: usize) -> String {
     match h {
         _ if m.is_nan() => "not measured".into(),
@@ -47,11 +56,25 @@ fn fmt_ci((m, h): (f64, Option<f64>), digits: usize) -> String {
     }
 }
 
-/// Per-seed final return: the mean of the last [`FINAL_EVALS`] evaluations.
-fn final_return(r: &RunResults) -> Option<f64> {
-    let tail = &r.eval[r.eval.len().saturating_sub(FINAL_EVALS)..];
-    let tail: Vec<f64> = tail.iter().map(|e| e.1).collect();
-    (!tail.is_empty()).then(|| stats::mean(&tail))
+/// A run's return at env step `step`: the mean of its last [`FINAL_EVALS`] evaluations at or
+/// before `step`; `None` for a run that has not evaluated at `step` itself (cut off earlier).
+fn return_at(r: &RunResults, step: u64) -> Option<f64> {
+    let upto: Vec<f64> = r.eval.iter().filter(|e| e.0 <= step).map(|e| e.1).collect();
+    let reached = r.eval.iter().any(|e| e.0 == step);
+    (reached && !upto.is_empty()).then(|| stats::mean(&upto[upto.len().saturating_sub(FINAL_EVALS)..]))
+}
+
+/// The step every finished run of `groups` has evaluated at, the latest such: return claims
+/// compare all cells there, so a longer run is not compared at its own later end.
+fn common_eval_step(groups: &[(String, Vec<&RunResults>)]) -> Option<u64> {
+    let runs: Vec<&RunResults> = groups.iter().flat_map(|(_, rs)| rs.iter().copied()).collect();
+    let first = runs.first()?;
+    first
+        .eval
+        .iter()
+        .rev()
+        .map(|e| e.0)
+        .find(|&s| runs.iter().all(|r| r.eval.iter().any(|e| e.0 == s)))
 }
 
 /// Welch's 95% CI of `mean(a) - mean(b)`: `(difference, half-width)`; `None` without 2
@@ -63,8 +86,15 @@ fn diff_ci(a: &[f64], b: &[f64]) -> Option<(f64, f64)> {
 /// What fewer than two seeds in a group allow.
 const NEEDS_SEEDS: &str = "needs >= 2 seeds";
 
-/// The verdict on "x > 0" (or "x < 0" with `positive = false`) from a 95% CI.
+/// What a zero-width interval (zero variance over seeds) allows.
+const ZERO_VARIANCE: &str = "no verdict (zero variance over seeds)";
+
+/// The verdict on "x > 0" (or "x < 0" with `positive = false`) from a 95% CI; none from a
+/// zero-width interval.
 fn verdict((m, h): (f64, f64), positive: bool) -> &'static str {
+    if h <= 0.0 || !h.is_finite() {
+        return ZERO_VARIANCE;
+    }
     let (lo, hi) = (m - h, m + h);
     match (positive, lo > 0.0, hi < 0.0) {
         (true, true, _) | (false, _, true) => "agrees",
@@ -120,22 +150,22 @@ fn at_step(rs: &[&RunResults], step: u64, f: impl Fn(&RunResults, &crate::result
         .collect()
 }
 
-fn returns_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
+fn returns_table(md: &mut String, groups: &[(String, Vec<&RunResults>)], step: u64) {
     md.push_str(&format!(
-        "| algorithm | seeds | env steps | final return (mean of the last {FINAL_EVALS} evaluations; mean ± 95% CI over seeds) | per seed |\n|---|---|---|---|---|\n"
+        "| algorithm | seeds | env steps | return at step {step} (mean of the last {FINAL_EVALS} evaluations up to it; mean ± 95% CI over seeds) | per seed |\n|---|---|---|---|---|\n"
     ));
     for (algo, rs) in groups {
-        let finals: Vec<f64> = rs.iter().filter_map(|r| final_return(r)).collect();
-        let steps = rs.iter().filter_map(|r| r.eval.last().map(|e| e.0)).min().unwrap_or(0);
+        let finals: Vec<f64> = rs.iter().filter_map(|r| return_at(r, step)).collect();
+        let steps = step;
         let per_seed: Vec<String> = rs
             .iter()
-            .filter_map(|r| final_return(r).map(|v| format!("s{}: {v:.0}", r.seed)))
+            .filter_map(|r| return_at(r, step).map(|v| format!("s{}: {v:.0}", r.seed)))
             .collect();
         let _ = writeln!(
             md,
             "| {algo} | {} | {steps} | {} | {} |",
             rs.len(),
-            fmt_ci(ci(&finals), 1),
+            fmt_values(&finals, 1),
             per_seed.join(", ")
         );
     }
@@ -144,7 +174,7 @@ fn returns_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
 
 fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
     md.push_str(
-        "| algorithm | step | seeds | own estimate (target rule) | mean of all critics | std across critics | plain return | bias, own (plain) | bias, mean of critics (plain) | soft return | bias, own (soft) | bias, mean of critics (soft) | REDQ normalised bias (own) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| algorithm | step | seeds | own estimate (target rule) | mean of all critics | std across critics (ddof 1) | plain return | bias, own (plain) | bias, mean of critics (plain) | soft return | bias, own (soft) | bias, mean of critics (soft) | REDQ normalised bias (own) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (algo, rs) in groups {
         let mut steps: Vec<u64> = rs.iter().flat_map(|r| r.bias.iter().map(|b| b.step)).collect();
@@ -157,7 +187,7 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
                 .filter(|r| r.bias.iter().any(|b| b.step == step))
                 .collect();
             let v = |f: &dyn Fn(&RunResults, &crate::results::BiasRow) -> f64, digits| {
-                fmt_ci(ci(&at_step(&measured, step, f)), digits)
+                fmt_values(&at_step(&measured, step, f), digits)
             };
             let untrained = measured
                 .iter()
@@ -173,7 +203,7 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
                 measured.len(),
                 v(&|_, b| b.estimate, 1),
                 v(&|r, b| b.true_value + r.mean_bias(b, false), 1),
-                v(&|_, b| b.member_std, 1),
+                v(&|r, b| member_std_ddof1(r, b), 1),
                 v(&|_, b| b.true_value, 1),
                 v(&|_, b| b.bias, 1),
                 v(&|r, b| r.mean_bias(b, false), 1),
@@ -185,6 +215,126 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
         }
     }
     md.push('\n');
+}
+
+/// The across-critic std with ddof 1 (bias.csv's `member_std` is ddof 0 over the K critics,
+/// mean over pairs: scaling each pair's std by `sqrt(K / (K - 1))` scales the mean), so that
+/// K = 2 and K = 5 compare; NaN for one critic.
+fn member_std_ddof1(r: &RunResults, b: &crate::results::BiasRow) -> f64 {
+    let k = b
+        .members
+        .or_else(|| {
+            r.agent
+                .get("members")
+                .and_then(|v| v.as_integer())
+                .and_then(|k| usize::try_from(k).ok())
+        })
+        .unwrap_or(0);
+    if k < 2 {
+        f64::NAN
+    } else {
+        b.member_std * (k as f64 / (k - 1) as f64).sqrt()
+    }
+}
+
+/// What an algorithm is by its config, not by its name: the groups a claim compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Role {
+    /// A stochastic actor over K >= 2 critics with the mean target (BC3 and its ablations).
+    Bc3,
+    /// A stochastic actor over 2 critics with the min target (SAC).
+    Sac,
+    /// A deterministic actor over 2 or more critics with the min target (TD3).
+    Td3,
+    /// A deterministic actor over one critic (DDPG).
+    Ddpg,
+    /// Anything else (a user's rule).
+    Other,
+}
+
+/// The role of a run's `[agent]` table.
+pub(crate) fn role(agent: &toml::Table) -> Role {
+    let actor = agent.get("actor").and_then(|v| v.as_str()).unwrap_or("");
+    let members = agent.get("members").and_then(|v| v.as_integer()).unwrap_or(0);
+    let rule = agent.get("target_rule").and_then(|v| v.as_str()).unwrap_or("");
+    match (actor, members, rule) {
+        ("deterministic", 1, _) => Role::Ddpg,
+        ("deterministic", k, "min") if k >= 2 => Role::Td3,
+        ("stochastic", 2, "min") => Role::Sac,
+        ("stochastic", k, "mean") if k >= 2 => Role::Bc3,
+        _ => Role::Other,
+    }
+}
+
+/// The groups of `groups` in `role`.
+fn with_role<'a>(groups: &'a [(String, Vec<&'a RunResults>)], wanted: Role) -> Vec<(&'a str, &'a [&'a RunResults])> {
+    groups
+        .iter()
+        .filter(|(_, rs)| rs.first().is_some_and(|r| role(&r.agent) == wanted))
+        .map(|(a, rs)| (a.as_str(), rs.as_slice()))
+        .collect()
+}
+
+/// How the page names a BC3-role group in a claim: `BC3`, or `BC3 (name)` for another name.
+fn bc3_label(name: &str) -> String {
+    if name == "bc3" {
+        "BC3".into()
+    } else {
+        format!("BC3 ({name})")
+    }
+}
+
+/// "|mean bias| of `left` below `right`'s": the difference of the groups' absolute mean biases
+/// (right - left) with its 95% stratified bootstrap interval over seeds (exact for few seeds),
+/// and the verdict: agrees where the interval lies above 0, disagrees below; none from fewer
+/// than 2 seeds a side or zero variance.
+fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str) {
+    if left.iter().chain(right).any(|v| v.is_nan()) {
+        return ("not measured".into(), "not measured by these runs");
+    }
+    if left.len() < 2 || right.len() < 2 {
+        return (format!("n = {} and {}", left.len(), right.len()), NEEDS_SEEDS);
+    }
+    let (l, r) = (vec![left.to_vec()], vec![right.to_vec()]);
+    let i = bootstrap::stratified_interval(
+        &[&l, &r],
+        &|g| stats::mean(&g[1][0]).abs() - stats::mean(&g[0][0]).abs(),
+        BOOTSTRAP_RESAMPLES,
+        BOOTSTRAP_SEED,
+    );
+    let text = format!(
+        "|mean bias| {:.1} vs {:.1}; difference {:+.1} [{:+.1}, {:+.1}] ({}, n = {} and {})",
+        stats::mean(left).abs(),
+        stats::mean(right).abs(),
+        i.estimate,
+        i.low,
+        i.high,
+        resampling_label(i.resampling),
+        left.len(),
+        right.len()
+    );
+    let v = if stats::sample_var(left) + stats::sample_var(right) == 0.0 {
+        ZERO_VARIANCE
+    } else if i.low > 0.0 {
+        "agrees"
+    } else if i.high < 0.0 {
+        "disagrees"
+    } else {
+        "too short to tell (the 95% interval includes 0)"
+    };
+    (text, v)
+}
+
+/// Random resamples where a bootstrap is not enumerated exactly, and their seed (fixed, so a
+/// page regenerates to the same numbers).
+const BOOTSTRAP_RESAMPLES: usize = 20_000;
+const BOOTSTRAP_SEED: u64 = 0x51a7;
+
+fn resampling_label(r: bootstrap::Resampling) -> String {
+    match r {
+        bootstrap::Resampling::Exact { resamples } => format!("exact bootstrap, all {resamples} resamples"),
+        bootstrap::Resampling::Random { resamples } => format!("bootstrap, {resamples} resamples"),
+    }
 }
 
 /// The critic estimate a bias claim reads: the same for every algorithm in one claim.
@@ -269,21 +419,15 @@ fn claim_text(
 /// critics (one estimator for every algorithm) with the agents' own estimates beside it; the
 /// theorems' signed ordering (bias DDPG >= BC3 >= SAC) stands beside the paper's |bias| claims.
 fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
-    let find = |name: &str| groups.iter().find(|(a, _)| a == name).map(|(_, rs)| rs.as_slice());
     let last_step = |sets: &[&[&RunResults]]| {
         let all: Vec<&RunResults> = sets.iter().flat_map(|s| s.iter().copied()).collect();
         common_bias_steps(&all).last().copied()
     };
-    let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<f64>>();
     let n = |v: &[f64]| v.len();
-    // Every SAC-like group (the paper preset and controlled variants): min-of-2 stochastic.
-    let sacs: Vec<(&str, &[&RunResults])> = groups
-        .iter()
-        .filter(|(a, _)| a.starts_with("sac"))
-        .map(|(a, rs)| (a.as_str(), rs.as_slice()))
-        .collect();
-    let bc3 = find("bc3");
-    let ddpg = find("ddpg");
+    // Groups by what they are (their configs), not by their names.
+    let sacs = with_role(groups, Role::Sac);
+    let bc3s = with_role(groups, Role::Bc3);
+    let ddpg = with_role(groups, Role::Ddpg).into_iter().next().map(|(_, rs)| rs);
     let estimators = [Estimator::MeanOfCritics, Estimator::Own];
     for (which, soft) in [("plain return", false), ("soft return", true)] {
         let _ = writeln!(md, "- Against the {which}:");
@@ -305,7 +449,7 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
         if let Some(d) = ddpg {
             line("\"DDPG overestimates\" (bias > 0)".into(), vec![("ddpg", d)], &|v| {
                 (
-                    format!("bias {} (n = {})", fmt_ci(ci(&v[0]), 1), n(&v[0])),
+                    format!("bias {} (n = {})", fmt_values(&v[0], 1), n(&v[0])),
                     sign_verdict(&v[0], true),
                 )
             });
@@ -316,86 +460,82 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
                 vec![(name, rs)],
                 &|v| {
                     (
-                        format!("bias {} (n = {})", fmt_ci(ci(&v[0]), 1), n(&v[0])),
+                        format!("bias {} (n = {})", fmt_values(&v[0], 1), n(&v[0])),
                         sign_verdict(&v[0], false),
                     )
                 },
             );
         }
-        let Some(b) = bc3 else {
-            let _ = writeln!(md, "  - BC3's claims: no bc3 runs yet;");
+        if bc3s.is_empty() {
+            let _ = writeln!(
+                md,
+                "  - BC3's claims: no BC3 runs (stochastic actor, K >= 2 critics, mean target) yet;"
+            );
             continue;
-        };
-        // "BC3 is closest": |bias| of BC3 below each other's.
-        let others: Vec<(&str, &[&RunResults])> = sacs.iter().copied().chain(ddpg.map(|d| ("ddpg", d))).collect();
-        for (name, rs) in &others {
-            line(
-                format!(
-                    "\"BC3 is closer to the true value than {name}\" (|bias|; {})",
-                    comparison_kind(b, rs)
-                ),
-                vec![("bc3", b), (name, rs)],
-                &|v| {
-                    let (bb, oo) = (abs(&v[0]), abs(&v[1]));
-                    (
-                        format!(
-                            "BC3 {} (n = {}) vs {} (n = {})",
-                            fmt_ci(ci(&bb), 1),
-                            n(&bb),
-                            fmt_ci(ci(&oo), 1),
-                            n(&oo)
-                        ),
-                        diff_verdict(&oo, &bb),
-                    )
-                },
-            );
         }
-        // The theorems' signed ordering: bias(DDPG) >= bias(BC3) >= bias(SAC).
-        let ordering = |hi: &[f64], lo: &[f64]| -> (String, &'static str) {
-            let d = match diff_ci(hi, lo) {
-                _ if hi.iter().chain(lo).any(|v| v.is_nan()) => "not measured".to_string(),
-                Some(c) => format!("{:.1} ± {:.1}", c.0, c.1),
-                None => NEEDS_SEEDS.to_string(),
+        for &(bc3_name, b) in &bc3s {
+            let label = bc3_label(bc3_name);
+            // "BC3 is closest": the groups' |mean bias|, the interval of their difference.
+            let others: Vec<(&str, &[&RunResults])> = sacs.iter().copied().chain(ddpg.map(|d| ("ddpg", d))).collect();
+            for (name, rs) in &others {
+                line(
+                    format!(
+                        "\"{label} is closer to the true value than {name}\" (|mean bias| over seeds; {})",
+                        comparison_kind(b, rs)
+                    ),
+                    vec![(bc3_name, b), (name, rs)],
+                    &|v| closer_claim(&v[0], &v[1]),
+                );
+            }
+            // The theorems' signed ordering: bias(DDPG) >= bias(BC3) >= bias(SAC).
+            let ordering = |hi: &[f64], lo: &[f64]| -> (String, &'static str) {
+                let d = match diff_ci(hi, lo) {
+                    _ if hi.iter().chain(lo).any(|v| v.is_nan()) => "not measured".to_string(),
+                    Some(c) => format!("{:.1} ± {:.1}", c.0, c.1),
+                    None => NEEDS_SEEDS.to_string(),
+                };
+                (format!("difference {d} (Welch 95% CI)"), diff_verdict(hi, lo))
             };
-            (format!("difference {d} (Welch 95% CI)"), diff_verdict(hi, lo))
-        };
-        if let Some(d) = ddpg {
-            line(
-                format!(
-                    "Theorem 3.1, \"bias(DDPG) >= bias(BC3)\" (signed; {})",
-                    comparison_kind(b, d)
-                ),
-                vec![("ddpg", d), ("bc3", b)],
-                &|v| ordering(&v[0], &v[1]),
-            );
-        }
-        for (name, rs) in &sacs {
-            line(
-                format!(
-                    "Theorem 3.2, \"bias(BC3) >= bias({name})\" (signed; {})",
-                    comparison_kind(b, rs)
-                ),
-                vec![("bc3", b), (name, rs)],
-                &|v| ordering(&v[0], &v[1]),
-            );
+            if let Some(d) = ddpg {
+                line(
+                    format!(
+                        "Theorem 3.1, \"bias(DDPG) >= bias({label})\" (signed; {})",
+                        comparison_kind(b, d)
+                    ),
+                    vec![("ddpg", d), (bc3_name, b)],
+                    &|v| ordering(&v[0], &v[1]),
+                );
+            }
+            for (name, rs) in &sacs {
+                line(
+                    format!(
+                        "Theorem 3.2, \"bias({label}) >= bias({name})\" (signed; {})",
+                        comparison_kind(b, rs)
+                    ),
+                    vec![(bc3_name, b), (name, rs)],
+                    &|v| ordering(&v[0], &v[1]),
+                );
+            }
         }
     }
     md.push('\n');
 }
 
 /// "BC3 learns at least as well": BC3's final return against every other algorithm's.
-fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: &str) {
-    let Some((_, bc3)) = groups.iter().find(|(a, _)| a.starts_with("bc3")) else {
+fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: &str, step: u64) {
+    let bc3s = with_role(groups, Role::Bc3);
+    let Some(&(bc3_name, bc3)) = bc3s.first() else {
         let _ = writeln!(md, "- \"{claim}\": no BC3 runs yet.\n");
         return;
     };
-    let b: Vec<f64> = bc3.iter().filter_map(|r| final_return(r)).collect();
+    let b: Vec<f64> = bc3.iter().filter_map(|r| return_at(r, step)).collect();
     let _ = writeln!(
         md,
-        "- \"{claim}\" (final return of BC3 minus the other's, Welch 95% CI):"
+        "- \"{claim}\" (return at step {step} of {} minus the other's, Welch 95% CI):",
+        bc3_label(bc3_name)
     );
-    for (algo, rs) in groups.iter().filter(|(a, rs)| !a.starts_with("bc3") && !rs.is_empty()) {
-        let o: Vec<f64> = rs.iter().filter_map(|r| final_return(r)).collect();
+    for (algo, rs) in groups.iter().filter(|(a, rs)| a != bc3_name && !rs.is_empty()) {
+        let o: Vec<f64> = rs.iter().filter_map(|r| return_at(r, step)).collect();
         let text = match diff_ci(&b, &o) {
             Some(c) => {
                 let v = match verdict(c, true) {
@@ -474,8 +614,12 @@ fn parse_claims(text: &str) -> ClaimVerdicts {
 
 /// Figure 1's claims side by side across experiments on the same task (e.g. the 50k and 100k
 /// runs): what changed with the budget, claim by claim.
-fn claims_across(md: &mut String, experiments: &[(String, String, ClaimVerdicts)]) {
-    let mut by_env: BTreeMap<&str, Vec<&(String, String, ClaimVerdicts)>> = BTreeMap::new();
+/// An experiment as the cross-experiment table sees it: name, task, claim verdicts, and each
+/// cell's code path (`algo-sSEED` -> path).
+type ExperimentClaims = (String, String, ClaimVerdicts, BTreeMap<String, String>);
+
+fn claims_across(md: &mut String, experiments: &[ExperimentClaims]) {
+    let mut by_env: BTreeMap<&str, Vec<&ExperimentClaims>> = BTreeMap::new();
     for e in experiments.iter().filter(|e| !e.2.is_empty()) {
         by_env.entry(e.1.as_str()).or_default().push(e);
     }
@@ -485,6 +629,31 @@ fn claims_across(md: &mut String, experiments: &[(String, String, ClaimVerdicts)
             "## Figure 1's claims across experiments ({env}, plain return)\n\nEach cell: the verdict under the mean of all critics / under the agents' own estimates, at each experiment's last bias step (see its section for the numbers); \"changed\" marks a claim whose verdicts differ between experiments.\n"
         );
         let names: Vec<&str> = exps.iter().map(|e| e.0.as_str()).collect();
+        // Each experiment is its own set of runs: say where same-named cells ran differently.
+        let mut differ = Vec::new();
+        for (i, a) in exps.iter().enumerate() {
+            for b in &exps[i + 1..] {
+                for (cell, pa) in &a.3 {
+                    if let Some(pb) = b.3.get(cell).filter(|pb| *pb != pa) {
+                        differ.push(format!("{cell} ran on {pa} in {} and on {pb} in {}", a.0, b.0));
+                    }
+                }
+            }
+        }
+        let _ = writeln!(
+            md,
+            "These experiments are separate runs, not one run continued to a larger budget: a cell of the \
+             same name and seed starts from the same seed in each, and its numbers agree between them only \
+             up to the step where they diverge.{}\n",
+            if differ.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " Cells on different code paths (their products round differently): {}.",
+                    differ.join("; ")
+                )
+            }
+        );
         let _ = writeln!(md, "| claim | {} | changed |", names.join(" | "));
         let _ = writeln!(md, "|---|{}---|", "---|".repeat(names.len()));
         let mut claims: Vec<&str> = Vec::new();
@@ -537,7 +706,15 @@ fn section(
         let p = PathBuf::from(format!("{}{suffix}.png", stem.display()));
         p.strip_prefix(page_dir).unwrap_or(&p).display().to_string()
     };
-    let groups = by_algo(runs);
+    // Unfinished cells (no summary.json) are named and left out of every table and claim.
+    let finished: Vec<RunResults> = runs.iter().filter(|r| r.code_path != "unfinished").cloned().collect();
+    let unfinished: Vec<String> = runs
+        .iter()
+        .filter(|r| r.code_path == "unfinished")
+        .map(|r| format!("{}-{}-s{}", r.algo, r.env, r.seed))
+        .collect();
+    let groups = by_algo(&finished);
+    let step = common_eval_step(&groups).unwrap_or(0);
     let envs: Vec<&str> = {
         let mut e: Vec<&str> = runs.iter().map(|r| r.env.as_str()).collect();
         e.sort();
@@ -545,12 +722,20 @@ fn section(
         e
     };
     let _ = writeln!(md, "## {name} ({})\n", envs.join(", "));
-    if let Some(missing) = missing_cells(name, runs) {
+    if let Some(missing) = missing_cells(name, &finished) {
         let _ = writeln!(md, "{missing}\n");
+    }
+    if !unfinished.is_empty() {
+        let _ = writeln!(
+            md,
+            "**Unfinished, left out of the tables and claims:** {}.\n",
+            unfinished.join(", ")
+        );
     }
     let _ = writeln!(md, "{}\n", provenance_line(runs));
     let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
-    returns_table(md, &groups);
+    returns_table(md, &groups, step);
+    few_run_statistics(md, &groups, step, &stem)?;
     let mut claims = Vec::new();
     if runs.iter().any(|r| !r.bias.is_empty()) {
         let _ = writeln!(md, "![{name} estimated vs true value]({})\n", rel("-bias"));
@@ -570,7 +755,7 @@ fn section(
         "BC3 learns at least as well on low-dimensional tasks"
     };
     md.push_str("Claims about returns:\n\n");
-    return_claims(md, &groups, claim);
+    return_claims(md, &groups, claim, step);
     Ok((envs.join(", "), claims))
 }
 
@@ -604,6 +789,150 @@ fn provenance_line(runs: &[RunResults]) -> String {
             )
         }
     }
+}
+
+/// Scores of a group at `step`: `[task][run]`, tasks the experiment's envs in order.
+fn scores_at(rs: &[&RunResults], envs: &[String], step: u64) -> Vec<Vec<f64>> {
+    envs.iter()
+        .map(|env| {
+            rs.iter()
+                .filter(|r| &r.env == env)
+                .filter_map(|r| return_at(r, step))
+                .collect()
+        })
+        .collect()
+}
+
+/// The few-run statistics of Agarwal et al. 2021 (rliable) at the common step: IQM and mean
+/// with stratified bootstrap 95% intervals, P(BC3 > X) with its interval, and a performance
+/// profile figure. Every interval prints its seed count; a verdict only where it excludes the
+/// line (0.5 for P(BC3 > X)).
+fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], step: u64, stem: &Path) -> Result<()> {
+    let mut envs: Vec<String> = groups
+        .iter()
+        .flat_map(|(_, rs)| rs.iter().map(|r| r.env.clone()))
+        .collect();
+    envs.sort();
+    envs.dedup();
+    if groups.is_empty() || step == 0 {
+        return Ok(());
+    }
+    let pooled = if envs.len() > 1 {
+        " Tasks are pooled on raw returns (no normalisation)."
+    } else {
+        ""
+    };
+    let _ = writeln!(
+        md,
+        "Few-run statistics at step {step} (Agarwal et al. 2021, as rliable computes them: stratified \
+         bootstrap over seeds, exact where there are few; IQM cuts a quarter of the runs at each end, \
+         none of 3).{pooled}\n\n| algorithm | seeds | IQM [95% CI] | mean [95% CI] | resampling |\n|---|---|---|---|---|"
+    );
+    let scores: Vec<(String, Vec<Vec<f64>>)> = groups
+        .iter()
+        .map(|(a, rs)| (a.clone(), scores_at(rs, &envs, step)))
+        .collect();
+    for (algo, sc) in &scores {
+        let seeds: usize = sc.iter().map(Vec::len).sum();
+        if seeds == 0 {
+            continue;
+        }
+        let iqm = bootstrap::stratified_interval(
+            &[sc],
+            &|g| bootstrap::aggregate_iqm(&g[0]),
+            BOOTSTRAP_RESAMPLES,
+            BOOTSTRAP_SEED,
+        );
+        let mean = bootstrap::stratified_interval(
+            &[sc],
+            &|g| bootstrap::aggregate_mean(&g[0]),
+            BOOTSTRAP_RESAMPLES,
+            BOOTSTRAP_SEED,
+        );
+        let _ = writeln!(
+            md,
+            "| {algo} | {seeds} | {:.1} [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] | {} |",
+            iqm.estimate,
+            iqm.low,
+            iqm.high,
+            mean.estimate,
+            mean.low,
+            mean.high,
+            resampling_label(iqm.resampling)
+        );
+    }
+    md.push('\n');
+    for &(bc3_name, _) in &with_role(groups, Role::Bc3) {
+        let Some((_, x)) = scores.iter().find(|(a, _)| a == bc3_name) else {
+            continue;
+        };
+        for (other, y) in scores.iter().filter(|(a, _)| a != bc3_name) {
+            let (nx, ny): (usize, usize) = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
+            let p = bootstrap::stratified_interval(
+                &[x, y],
+                &|g| bootstrap::probability_of_improvement(&g[0], &g[1]),
+                BOOTSTRAP_RESAMPLES,
+                BOOTSTRAP_SEED,
+            );
+            let v = if nx < 2 || ny < 2 {
+                NEEDS_SEEDS
+            } else if p.low > 0.5 {
+                "BC3 better: agrees"
+            } else if p.high < 0.5 {
+                "BC3 worse: disagrees"
+            } else {
+                "too short to tell (the 95% interval includes 0.5)"
+            };
+            let _ = writeln!(
+                md,
+                "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}) → **{v}**",
+                bc3_label(bc3_name),
+                p.estimate,
+                p.low,
+                p.high,
+                resampling_label(p.resampling)
+            );
+        }
+    }
+    // The performance profile: fraction of runs above each return.
+    let all: Vec<f64> = scores.iter().flat_map(|(_, sc)| sc.concat()).collect();
+    let (lo, hi) = all
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    if lo.is_finite() && hi > lo {
+        let taus: Vec<f64> = (0..=100).map(|i| lo + (hi - lo) * f64::from(i) / 100.0).collect();
+        let series = scores
+            .iter()
+            .enumerate()
+            .map(|(colour, (algo, sc))| crate::plot::Series {
+                label: algo.clone(),
+                colour,
+                points: taus
+                    .iter()
+                    .zip(bootstrap::performance_profile(sc, &taus))
+                    .map(|(&t, f)| (t, f, 0.0))
+                    .collect(),
+            })
+            .collect();
+        let profile = PathBuf::from(format!("{}-profile", stem.display()));
+        crate::plot::write_figure(
+            &profile,
+            &format!("Performance profile at step {step}: fraction of runs with return > tau"),
+            &[crate::plot::Panel {
+                title: envs.join(", "),
+                series,
+            }],
+            "return tau",
+            "fraction of runs",
+            false,
+        )?;
+        let name = profile
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let _ = writeln!(md, "\n![performance profile](results/{name}.png)");
+    }
+    md.push('\n');
+    Ok(())
 }
 
 /// The tabular experiment's page (`bc3-bench theory`'s `theory.md`), one heading level down,
@@ -702,7 +1031,11 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         }
         let runs = find_runs(std::slice::from_ref(dir))?;
         let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir)?;
-        across.push((name, env, claims));
+        let paths = runs
+            .iter()
+            .map(|r| (format!("{}-s{}", r.algo, r.seed), r.code_path.clone()))
+            .collect();
+        across.push((name, env, claims, paths));
     }
     claims_across(&mut md, &across);
     write_atomic(&args.out, md.as_bytes())?;
@@ -737,6 +1070,76 @@ mod tests {
     }
 
     #[test]
+    fn groups_are_found_by_role_not_by_name() {
+        let agent = BC3.replace("name = 'bc3'", "name = 'bc3-table1'");
+        let runs: Vec<RunResults> = (0..3)
+            .flat_map(|seed| {
+                [
+                    run(
+                        "bc3-table1",
+                        seed,
+                        &agent,
+                        &[(200, Some(10), 10.0 + seed as f64, 10.0 + seed as f64)],
+                    ),
+                    run("sac-table1", seed, SAC_T1, &[(200, Some(10), -5.0 - seed as f64, 1.0)]),
+                ]
+            })
+            .collect();
+        let mut md = String::new();
+        bias_claims(&mut md, &by_algo(&runs));
+        assert!(!md.contains("no BC3 runs"), "{md}");
+        assert!(
+            md.contains("\"BC3 (bc3-table1) is closer to the true value than sac-table1\""),
+            "{md}"
+        );
+        assert_eq!(role(&toml::from_str(DDPG).unwrap()), Role::Ddpg);
+        assert_eq!(role(&toml::from_str(SAC).unwrap()), Role::Sac);
+        let td3: toml::Table = toml::from_str("actor = 'deterministic'\nmembers = 2\ntarget_rule = 'min'").unwrap();
+        assert_eq!(role(&td3), Role::Td3);
+    }
+
+    #[test]
+    fn closeness_is_judged_on_the_groups_absolute_mean_with_its_interval() {
+        // BC3's seeds straddle 0 (mean 0): per-seed |bias| would say 10, the group's |mean| is 0.
+        let (text, v) = closer_claim(&[-10.0, 10.0, 0.0], &[4.0, 5.0, 6.0]);
+        assert!(text.contains("|mean bias| 0.0 vs 5.0; difference +5.0 ["), "{text}");
+        assert!(
+            text.contains("exact bootstrap, all 729 resamples, n = 3 and 3"),
+            "{text}"
+        );
+        assert!(
+            v.starts_with("too short"),
+            "the straddling group's interval reaches below 0: {v}"
+        );
+        let (_, v) = closer_claim(&[0.0, 0.1, -0.1], &[40.0, 50.0, 60.0]);
+        assert_eq!(v, "agrees");
+        assert_eq!(closer_claim(&[1.0, 1.0], &[2.0, 2.0]).1, ZERO_VARIANCE);
+        assert_eq!(closer_claim(&[1.0], &[2.0, 3.0]).1, NEEDS_SEEDS);
+    }
+
+    #[test]
+    fn zero_variance_gives_no_verdict_and_an_empty_group_says_so() {
+        assert_eq!(sign_verdict(&[5.0, 5.0, 5.0], true), ZERO_VARIANCE);
+        assert_eq!(diff_verdict(&[5.0, 5.0], &[1.0, 1.0]), ZERO_VARIANCE);
+        assert_eq!(fmt_values(&[], 1), "no seeds");
+    }
+
+    #[test]
+    fn returns_are_compared_at_one_common_step() {
+        let mut a = run("bc3", 0, BC3, &[]);
+        a.eval = (1..=10).map(|i| (i * 100, i as f64)).collect();
+        let mut b = run("sac", 0, SAC, &[]);
+        // Cut off at step 600: the comparison happens there, not at each run's own end.
+        b.eval = (1..=6).map(|i| (i * 100, 10.0 * i as f64)).collect();
+        let runs = [a.clone(), b];
+        let groups = by_algo(&runs);
+        assert_eq!(common_eval_step(&groups), Some(600));
+        // The mean of the last 5 evaluations up to 600: (2 + 3 + 4 + 5 + 6) / 5.
+        assert_eq!(return_at(&a, 600), Some(4.0));
+        assert_eq!(return_at(&a, 650), None, "no evaluation at 650");
+    }
+
+    #[test]
     fn theory_figures_link_from_the_page() {
         assert_eq!(
             relative_to(Path::new("results/theory/figure.png"), Path::new("docs")),
@@ -751,7 +1154,7 @@ mod tests {
         assert_eq!(diff_verdict(&[5.0], &[1.0, 2.0]), NEEDS_SEEDS);
         assert_eq!(sign_verdict(&[5.0, 6.0, 7.0], true), "agrees");
         assert_eq!(sign_verdict(&[5.0, f64::NAN], true), "not measured by these runs");
-        assert_eq!(fmt_ci(ci(&[3.0]), 1), "3.0 (1 seed: no interval)");
+        assert_eq!(fmt_values(&[3.0], 1), "3.0 (1 seed: no interval)");
     }
 
     /// A run of `algo` with bias rows `(step, updates, bias, mean_bias)`.
@@ -786,10 +1189,11 @@ mod tests {
         }
     }
 
-    const SAC: &str = "name = 'sac'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0003";
-    const SAC_T1: &str = "name = 'sac-table1'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0001";
-    const BC3: &str = "name = 'bc3'\nmembers = 5\ntarget_rule = 'mean'\nactor_lr = 0.0001";
-    const DDPG: &str = "name = 'ddpg'\nmembers = 1\ntarget_rule = 'first'\nactor_lr = 0.0003";
+    const SAC: &str = "name = 'sac'\nactor = 'stochastic'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0003";
+    const SAC_T1: &str =
+        "name = 'sac-table1'\nactor = 'stochastic'\nmembers = 2\ntarget_rule = 'min'\nactor_lr = 0.0001";
+    const BC3: &str = "name = 'bc3'\nactor = 'stochastic'\nmembers = 5\ntarget_rule = 'mean'\nactor_lr = 0.0001";
+    const DDPG: &str = "name = 'ddpg'\nactor = 'deterministic'\nmembers = 1\ntarget_rule = 'first'\nactor_lr = 0.0003";
 
     #[test]
     fn old_rows_without_the_member_mean_fall_back_only_where_it_is_the_own_estimate() {
@@ -856,7 +1260,7 @@ mod tests {
         assert!(c.matches("**agrees**").count() == 2, "{c}");
         let c = line("closer to the true value than sac-table1");
         assert!(
-            c.contains("(|bias|; controlled: the two differ only in the critic ensemble)"),
+            c.contains("(|mean bias| over seeds; controlled: the two differ only in the critic ensemble)"),
             "{c}"
         );
         // Theorem 3.2 under the member mean: bias(BC3) = 11 < bias(SAC) = 31 → disagrees;
@@ -891,8 +1295,8 @@ mod tests {
         claims_across(
             &mut md,
             &[
-                ("a".into(), "Walker2d-v5".into(), parsed),
-                ("b".into(), "Walker2d-v5".into(), later),
+                ("a".into(), "Walker2d-v5".into(), parsed, BTreeMap::new()),
+                ("b".into(), "Walker2d-v5".into(), later, BTreeMap::new()),
             ],
         );
         assert!(md.contains("| claim | a | b | changed |"), "{md}");
@@ -906,10 +1310,27 @@ mod tests {
         let other = vec![("x".to_string(), "agrees".to_string(), "agrees".to_string())];
         claims_across(
             &mut md,
-            &[("a".into(), "W".into(), only), ("b".into(), "W".into(), other)],
+            &[
+                (
+                    "a".into(),
+                    "W".into(),
+                    only,
+                    BTreeMap::from([("bc3-s0".to_string(), "MKL AVX-512".to_string())]),
+                ),
+                (
+                    "b".into(),
+                    "W".into(),
+                    other,
+                    BTreeMap::from([("bc3-s0".to_string(), "gemm AVX-512".to_string())]),
+                ),
+            ],
         );
         assert!(
             md.contains("| \"a \\|b\\|\" | agrees / agrees | not in this experiment |  |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("bc3-s0 ran on MKL AVX-512 in a and on gemm AVX-512 in b"),
             "{md}"
         );
     }

@@ -30,7 +30,7 @@ pub struct TheoryArgs {
     #[arg(long, default_value_t = 3000)]
     bias_steps: usize,
     /// Env steps of the convergence protocol (Theorem 5.2).
-    #[arg(long, default_value_t = 20000)]
+    #[arg(long, default_value_t = 60000)]
     convergence_steps: usize,
     /// Ensemble sizes of BC3, comma-separated.
     #[arg(long, default_value = "2,5,7", value_delimiter = ',')]
@@ -41,6 +41,10 @@ pub struct TheoryArgs {
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Seeds learning side by side in one chunk (one aggregation call per step for all of
+    /// them); chunks run in parallel. Results do not depend on it.
+    #[arg(long, default_value_t = 125)]
+    chunk: usize,
 }
 
 /// Runs the command.
@@ -63,7 +67,7 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
         convergence_steps: args.convergence_steps,
         noise_levels: args.noise.clone(),
         members: args.members.clone(),
-        ..SuiteConfig::default()
+        chunk: args.chunk.max(1),
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let started = Instant::now();
@@ -243,9 +247,11 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
            step 0.1 (the deep agents' regime), epsilon-greedy behaviour (0.1) on the actor rule, \
            {bias} steps. The statistic is each seed's **greedy value's bias**, the mean over states of \
            `target_rule(Q(s, a*)) - Q*(s, a*)` at the greedy `a*`, averaged over the run's second half.\n\
-         - **convergence** (Theorem 5.2): tables start at Q* + U(-10, 10), step `(1 + n)^-0.8` per member \
+         - **convergence** (Theorem 5.2): tables start at Q* + U(-10, 10), step `(1 + n)^-0.55` per member \
            and pair (condition 6: the sum diverges, the sum of squares converges), uniform behaviour \
-           (condition 1), {conv} steps. The statistic is `max |Q_k - Q*|` over members and pairs.\n\n\
+           (condition 1), {conv} steps. The statistic is `max |Q_k - Q*|` over members and pairs. The \
+           initial error decays like `exp(-(1 - gamma) sum of steps)`, so the exponent sits near 0.5 (a \
+           first run at 0.8 and 20k steps kept 15-60% of the random MDPs' initial error: too short to tell).\n\n\
          Verdicts: a claim **holds** where the 95% interval of the difference lies above 0, **fails** \
          where it lies below, and is **too short to tell** where it contains 0; zero variance gives no \
          verdict. Signed biases use Welch's t interval; \"closer to Q*\" compares the groups' |mean \
@@ -287,6 +293,25 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
         let rows = group(prefix);
         let _ = write!(md, "## {title}\n\n{note} {}\n\n", tally(&rows));
         comparisons_table(&mut md, &rows);
+        if prefix == "Collapse" {
+            md.push_str(
+                "Each ensemble's across-member std (ddof 1, mean over seeds) at step 0 and over the run's second \
+                 half (pairs the behaviour rarely takes keep their initial spread):\n\n\
+                 | MDP | estimator | start | second half | second half / start |\n|---|---|---|---|---|\n",
+            );
+            for s in &v.spread {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {:.4} | {:.4} | {:.2} |",
+                    s.mdp,
+                    s.estimator,
+                    s.start,
+                    s.late,
+                    s.late / s.start
+                );
+            }
+            md.push('\n');
+        }
     }
     let _ = write!(
         md,

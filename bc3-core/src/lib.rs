@@ -12,7 +12,8 @@
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`product_flops`]: the FLOPs of the fused kernel's products, counted per thread.
-//! - [`stats`]: mean, std, median and 95% intervals, defined once for every report.
+//! - [`stats`]: mean, std, median and 95% intervals, defined once for every report;
+//!   [`bootstrap`]: IQM, stratified bootstrap intervals, probability of improvement, profiles.
 //! - [`subnormal`]: f32 arithmetic with subnormals flushed to zero (the fused Adam pass).
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
 //! - [`polyak`]: soft and hard target updates for any module.
@@ -27,6 +28,7 @@ pub mod actor;
 pub mod aggregate;
 pub mod atomic_write;
 pub mod blas;
+pub mod bootstrap;
 pub mod device;
 pub mod ensemble;
 pub mod ensemble_op;

@@ -1,6 +1,7 @@
 //! The paper's theorems as one tabular experiment: which MDPs, estimators and protocols, and
 //! which comparisons decide each theorem.
 
+use bc3_core::stats::mean;
 use burn::tensor::Device;
 
 use super::mdp::FiniteMdp;
@@ -29,7 +30,7 @@ impl Default for SuiteConfig {
         Self {
             seeds: 1000,
             bias_steps: 3000,
-            convergence_steps: 20000,
+            convergence_steps: 60000,
             noise_levels: vec![0.5, 1.0, 2.0],
             members: vec![2, 5, 7],
             chunk: 125,
@@ -59,8 +60,10 @@ pub fn estimators(config: &SuiteConfig) -> Vec<Estimator> {
 }
 
 /// Theorems 3.1 and 3.2: tables at Q* + N(0, 0.1^2), constant step 0.1, epsilon-greedy (0.1)
-/// behaviour. Theorem 5.2: tables at Q* + U(-10, 10), steps (1 + n)^-0.8 (condition 6),
-/// uniform behaviour (condition 1).
+/// behaviour. Theorem 5.2: tables at Q* + U(-10, 10), steps (1 + n)^-0.55 (condition 6),
+/// uniform behaviour (condition 1). The initial error decays like exp(-(1 - gamma) sum of
+/// steps): at exponent 0.8 and 20k steps the random MDPs (gamma 0.9) kept 15-60% of it, so the
+/// exponent sits near condition 6's lower end, 0.5, where the sum grows fastest.
 pub fn protocols(config: &SuiteConfig) -> Vec<Protocol> {
     vec![
         Protocol {
@@ -74,7 +77,7 @@ pub fn protocols(config: &SuiteConfig) -> Vec<Protocol> {
         Protocol {
             name: "convergence".into(),
             init: Init::Far { range: 10.0 },
-            step_size: StepSize::Polynomial { exponent: 0.8 },
+            step_size: StepSize::Polynomial { exponent: 0.55 },
             epsilon: 1.0,
             steps: config.convergence_steps,
             snapshots: 40,
@@ -129,6 +132,23 @@ pub struct Verdicts {
     pub comparisons: Vec<Comparison>,
     /// Theorem 5.2 per MDP and estimator.
     pub convergence: Vec<Convergence>,
+    /// How far each estimator's members drift together in the bias protocol.
+    pub spread: Vec<Spread>,
+}
+
+/// An estimator's across-member std (ddof 1, mean over seeds) at the start of the bias
+/// protocol and over its second half: a shared draw pulls the members together (their
+/// differences shrink by (1 - step) at each update of a pair), own draws keep them apart.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Spread {
+    /// The MDP.
+    pub mdp: String,
+    /// The estimator.
+    pub estimator: String,
+    /// Mean member std at step 0.
+    pub start: f64,
+    /// Mean over seeds of the second half's mean member std.
+    pub late: f64,
 }
 
 /// The comparisons that decide each claim, from the suite's cells.
@@ -140,6 +160,7 @@ pub fn verdicts(config: &SuiteConfig, cells: &[Cell]) -> Verdicts {
     };
     let mut comparisons = Vec::new();
     let mut conv = Vec::new();
+    let mut spread_rows = Vec::new();
     for mdp in mdps(config) {
         let m = mdp.name.as_str();
         let bias = |name: &str| find(m, "bias", name).map(|c| c.curves.late_mean(|s| s.bias));
@@ -198,6 +219,16 @@ pub fn verdicts(config: &SuiteConfig, cells: &[Cell]) -> Verdicts {
                 ("sac-shared", &shared),
             ));
         }
+        for estimator in estimators(config).iter().filter(|e| e.members > 1) {
+            if let Some(c) = find(m, "bias", &estimator.name) {
+                spread_rows.push(Spread {
+                    mdp: m.into(),
+                    estimator: estimator.name.clone(),
+                    start: mean(&c.curves.metric(0, |s| s.member_std)),
+                    late: mean(&c.curves.late_mean(|s| s.member_std)),
+                });
+            }
+        }
         for estimator in estimators(config) {
             if let Some(c) = find(m, "convergence", &estimator.name) {
                 let errors: Vec<Vec<f64>> = (0..c.curves.steps.len())
@@ -212,5 +243,6 @@ pub fn verdicts(config: &SuiteConfig, cells: &[Cell]) -> Verdicts {
     Verdicts {
         comparisons,
         convergence: conv,
+        spread: spread_rows,
     }
 }

@@ -256,12 +256,21 @@ struct Chunk<'a> {
     rngs: Vec<ChaCha8Rng>,
     state: Vec<usize>,
     episode_len: Vec<usize>,
-    /// Per seed, the buffer as struct of arrays: `(s, a, r, s' or TERMINAL)`.
-    buf_s: Vec<Vec<u16>>,
-    buf_a: Vec<Vec<u16>>,
-    buf_r: Vec<Vec<f64>>,
-    buf_next: Vec<Vec<u16>>,
+    /// Per seed, the replay buffer. One record per transition, so a draw touches one cache
+    /// line (the draws are random over buffers far larger than the caches).
+    buffers: Vec<Vec<Stored>>,
+    /// `alpha(n)` for every update count a run can reach (the powers are the costly part).
+    alphas: Vec<f64>,
     ctx: AggregateCtx,
+}
+
+/// A stored transition: `(s, a, r, s' or TERMINAL)`.
+#[derive(Debug, Clone, Copy)]
+struct Stored {
+    reward: f64,
+    state: u16,
+    action: u16,
+    next: u16,
 }
 
 impl<'a> Chunk<'a> {
@@ -306,10 +315,8 @@ impl<'a> Chunk<'a> {
             rngs,
             state,
             episode_len: vec![0; n],
-            buf_s: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
-            buf_a: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
-            buf_r: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
-            buf_next: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            buffers: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
+            alphas: (0..=cap as u32).map(|c| protocol.step_size.at(c)).collect(),
             ctx: AggregateCtx::new(seeds.first().copied().unwrap_or(0)),
         }
     }
@@ -395,10 +402,12 @@ impl<'a> Chunk<'a> {
                 greedy
             };
             let (r, next) = self.mdp.step(s, a, rng);
-            self.buf_s[i].push(s as u16);
-            self.buf_a[i].push(a as u16);
-            self.buf_r[i].push(r);
-            self.buf_next[i].push(next.map_or(TERMINAL, |x| x as u16));
+            self.buffers[i].push(Stored {
+                reward: r,
+                state: s as u16,
+                action: a as u16,
+                next: next.map_or(TERMINAL, |x| x as u16),
+            });
             self.episode_len[i] += 1;
             let truncated = self.mdp.horizon > 0 && self.episode_len[i] >= self.mdp.horizon;
             match next {
@@ -427,16 +436,12 @@ impl<'a> Chunk<'a> {
         // Draw (i, d) -> buffer index.
         let mut picks = Vec::with_capacity(n * draws);
         for i in 0..n {
-            let len = self.buf_s[i].len();
+            let len = self.buffers[i].len();
             for _ in 0..draws {
-                picks.push(self.rngs[i].random_range(0..len));
+                picks.push(self.buffers[i][self.rngs[i].random_range(0..len)]);
             }
         }
-        let next: Vec<u16> = picks
-            .iter()
-            .enumerate()
-            .map(|(row, &p)| self.buf_next[row / draws][p])
-            .collect();
+        let next: Vec<u16> = picks.iter().map(|t| t.next).collect();
         let states: Vec<usize> = next
             .iter()
             .map(|&x| if x == TERMINAL { 0 } else { usize::from(x) })
@@ -444,8 +449,8 @@ impl<'a> Chunk<'a> {
         let (actor, target) = self.aggregated(&states, &|r| r / draws, device);
         let gamma = self.mdp.gamma;
         let mut targets = Vec::with_capacity(picks.len());
-        for (row, &p) in picks.iter().enumerate() {
-            let r = self.buf_r[row / draws][p];
+        for (row, t) in picks.iter().enumerate() {
+            let r = t.reward;
             let y = if next[row] == TERMINAL {
                 r
             } else {
@@ -457,10 +462,14 @@ impl<'a> Chunk<'a> {
         for i in 0..n {
             for j in 0..k {
                 let d = if draws == 1 { 0 } else { j };
-                let (row, p) = (i * draws + d, picks[i * draws + d]);
-                let (s, a) = (usize::from(self.buf_s[i][p]), usize::from(self.buf_a[i][p]));
+                let (row, t) = (i * draws + d, picks[i * draws + d]);
+                let (s, a) = (usize::from(t.state), usize::from(t.action));
                 let at = (i * k + j) * sw + s * w + a;
-                let alpha = self.protocol.step_size.at(self.counts[at]);
+                let alpha = self
+                    .alphas
+                    .get(self.counts[at] as usize)
+                    .copied()
+                    .unwrap_or_else(|| self.protocol.step_size.at(self.counts[at]));
                 self.counts[at] += 1;
                 self.tables[at] += alpha * (targets[row] - self.tables[at]);
             }
@@ -528,12 +537,13 @@ mod tests {
 
     #[test]
     fn q_learning_converges_on_a_deterministic_mdp() {
-        // A two-state loop with an exit: exact Q* by hand is not needed, value iteration's is.
+        // A two-state loop with an exit, gamma 0.5 (the initial error decays like
+        // exp(-(1 - gamma) sum of steps), so a small gamma converges within the test's steps).
         let mdp = FiniteMdp::deterministic(
             "loop",
             &[vec![Some(1), None], vec![Some(0), Some(1)]],
             &[vec![0.5, 1.0], vec![0.0, 0.2]],
-            0.9,
+            0.5,
         );
         let q_star = mdp.q_star(1e-12);
         let protocol = Protocol {
@@ -624,10 +634,12 @@ mod tests {
         for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
             chunk.tables[j * 2 + 1] = v;
         }
-        chunk.buf_s[0].push(0);
-        chunk.buf_a[0].push(0);
-        chunk.buf_r[0].push(1.0);
-        chunk.buf_next[0].push(1);
+        chunk.buffers[0].push(Stored {
+            reward: 1.0,
+            state: 0,
+            action: 0,
+            next: 1,
+        });
         chunk.update(&device());
         for j in 0..3 {
             // alpha = 1: the entry becomes the target r + gamma * mean = 1 + 6.
@@ -643,10 +655,12 @@ mod tests {
         for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
             chunk.tables[j * 2 + 1] = v;
         }
-        chunk.buf_s[0].push(0);
-        chunk.buf_a[0].push(0);
-        chunk.buf_r[0].push(1.0);
-        chunk.buf_next[0].push(1);
+        chunk.buffers[0].push(Stored {
+            reward: 1.0,
+            state: 0,
+            action: 0,
+            next: 1,
+        });
         chunk.update(&device());
         assert!((chunk.tables[0] - 4.0).abs() < 1e-6, "{}", chunk.tables[0]);
     }

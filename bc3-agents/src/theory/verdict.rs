@@ -6,9 +6,8 @@
 //! Welch's t interval; "closer to Q*" compares the groups' |mean bias| (not the mean of each
 //! seed's |bias|) with a percentile bootstrap interval of the difference of absolute means.
 
+use bc3_core::bootstrap::{Resampling, stratified_interval};
 use bc3_core::stats::{mean, sample_var, welch_ci95};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 /// What the data say about a claim.
@@ -102,21 +101,18 @@ pub fn closer_to_zero(
     resamples: usize,
     seed: u64,
 ) -> Comparison {
-    let statistic = |a: &[f64], b: &[f64]| mean(b).abs() - mean(a).abs();
-    let difference = statistic(left.1, right.1);
-    let interval = if left.1.len() < 2 || right.1.len() < 2 || sample_var(left.1) + sample_var(right.1) == 0.0 {
+    let (l, r) = (vec![left.1.to_vec()], vec![right.1.to_vec()]);
+    let statistic = |g: &[Vec<Vec<f64>>]| mean(&g[1][0]).abs() - mean(&g[0][0]).abs();
+    let degenerate = left.1.len() < 2 || right.1.len() < 2 || sample_var(left.1) + sample_var(right.1) == 0.0;
+    let i = stratified_interval(&[&l, &r], &statistic, resamples, seed);
+    let interval = if degenerate {
         (f64::NAN, f64::NAN)
     } else {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut draw = |v: &[f64]| -> Vec<f64> { (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).collect() };
-        let mut stats: Vec<f64> = (0..resamples)
-            .map(|_| {
-                let (a, b) = (draw(left.1), draw(right.1));
-                statistic(&a, &b)
-            })
-            .collect();
-        stats.sort_by(f64::total_cmp);
-        (quantile(&stats, 0.025), quantile(&stats, 0.975))
+        (i.low, i.high)
+    };
+    let method = match i.resampling {
+        Resampling::Exact { resamples } => format!("exact bootstrap over seeds ({resamples} resamples)"),
+        Resampling::Random { resamples } => format!("percentile bootstrap over seeds ({resamples} resamples)"),
     };
     Comparison {
         claim: claim.into(),
@@ -124,21 +120,11 @@ pub fn closer_to_zero(
         statistic: "|mean bias| (right - left)".into(),
         left: (left.0.into(), mean(left.1), left.1.len()),
         right: (right.0.into(), mean(right.1), right.1.len()),
-        difference,
+        difference: i.estimate,
         interval,
-        method: format!("percentile bootstrap over seeds ({resamples} resamples)"),
+        method,
         outcome: Outcome::of_interval(interval.0, interval.1),
     }
-}
-
-/// The `q`-quantile of sorted values, by linear interpolation (numpy's default).
-pub fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 /// Theorem 5.2's evidence for one estimator: the error's fall and its late trend.
@@ -250,10 +236,10 @@ mod tests {
     #[test]
     fn welch_comparisons_match_a_hand_computation() {
         // a = [1, 2, 3] (mean 2, var 1), b = [0, 0, 0, 1] (mean 0.25, var 0.25):
-        // se^2 = 1/3 + 0.25/4 = 0.3958; df = 0.3958^2 / ((1/3)^2/2 + 0.0625^2/3) = 2.7633.
+        // se^2 = 1/3 + 0.25/4 = 0.3958; df = 0.3958^2 / ((1/3)^2/2 + 0.0625^2/3) = 2.75573.
         let c = at_least("c", "m", "bias", ("a", &[1.0, 2.0, 3.0]), ("b", &[0.0, 0.0, 0.0, 1.0]));
         assert!((c.difference - 1.75).abs() < 1e-12);
-        let t = bc3_core::stats::t975(2.763_268_365_817_091_5);
+        let t = bc3_core::stats::t975(2.755_725_190_839_694);
         let h = t * 0.395_833_333_333_333_3f64.sqrt();
         assert!(
             (c.interval.0 - (1.75 - h)).abs() < 1e-9 && (c.interval.1 - (1.75 + h)).abs() < 1e-9,
@@ -280,15 +266,6 @@ mod tests {
             closer_to_zero("c", "m", ("left", &left), ("right", &right), 2000, 7),
             "seeded"
         );
-    }
-
-    #[test]
-    fn quantiles_interpolate_like_numpy() {
-        // numpy.quantile([1, 2, 3, 4], [0.025, 0.5, 0.975]) = [1.075, 2.5, 3.925]
-        let v = [1.0, 2.0, 3.0, 4.0];
-        for (q, want) in [(0.025, 1.075), (0.5, 2.5), (0.975, 3.925)] {
-            assert!((quantile(&v, q) - want).abs() < 1e-12);
-        }
     }
 
     #[test]

@@ -313,9 +313,9 @@ fn the_cpu_vendor_is_read_from_cpuid() {
     }
 }
 
-/// Format 4 predates provenance: its files load with every provenance field but the kernel's
-/// name unknown (the field is defaulted, the checkpoint docs' rule for added fields), and a
-/// resume from them warns with both values.
+/// Format 4 predates provenance: its files load with every provenance field unknown but the
+/// kernel's name where they recorded it (the field is defaulted, the checkpoint docs' rule for
+/// added fields), and a resume from them warns with both values.
 #[test]
 fn format_4_fixtures_load_with_unknown_provenance_and_their_resume_warns() {
     use bc3_agents::{BuildInfo, Provenance};
@@ -331,7 +331,11 @@ fn format_4_fixtures_load_with_unknown_provenance_and_their_resume_warns() {
             let written = checkpoint.provenance();
             assert_eq!(
                 written.kernel,
-                checkpoint.kernel.clone().expect("format 4 records the kernel")
+                checkpoint
+                    .kernel
+                    .clone()
+                    .unwrap_or_else(|| bc3_agents::provenance::UNKNOWN.to_owned()),
+                "the earliest format-4 files record no kernel name either"
             );
             for field in [
                 &written.build_commit,
