@@ -173,7 +173,7 @@ fn curves_csv(cells: &[Cell]) -> Result<Vec<u8>> {
             w.write_record(&row)?;
         }
     }
-    Ok(w.into_inner().context("writing curves.csv")?)
+    w.into_inner().context("writing curves.csv")
 }
 
 fn fmt(x: f64) -> String {

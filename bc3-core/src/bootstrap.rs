@@ -15,6 +15,9 @@ use crate::stats::mean;
 /// Scores of one algorithm: `[task][run]`.
 pub type Scores<'a> = &'a [Vec<f64>];
 
+/// A statistic of resampled groups, each `[task][run]`.
+pub type Statistic<'a> = dyn Fn(&[Vec<Vec<f64>>]) -> f64 + 'a;
+
 /// The interquartile mean: the mean after cutting `floor(n / 4)` values from each end of the
 /// sorted values (`scipy.stats.trim_mean(v, 0.25)`, what rliable's IQM calls); NaN when empty.
 pub fn iqm(v: &[f64]) -> f64 {
@@ -83,7 +86,7 @@ pub const EXACT_LIMIT: usize = 100_000;
 /// (each a `[task][run]` score set; every task's runs resampled independently).
 pub fn stratified_interval(
     groups: &[Scores<'_>],
-    statistic: &dyn Fn(&[Vec<Vec<f64>>]) -> f64,
+    statistic: &Statistic<'_>,
     random_resamples: usize,
     seed: u64,
 ) -> Interval {
@@ -132,8 +135,8 @@ pub fn stratified_interval(
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             for _ in 0..random_resamples {
                 for &(g, t, n) in &strata {
-                    for i in 0..n {
-                        resample[g][t][i] = data[g][t][rng.random_range(0..n.max(1))];
+                    for slot in resample[g][t].iter_mut() {
+                        *slot = data[g][t][rng.random_range(0..n.max(1))];
                     }
                 }
                 values.push(statistic(&resample));

@@ -490,12 +490,12 @@ impl<'a> Chunk<'a> {
         (0..n)
             .map(|i| {
                 let (mut bias, mut bias_v) = (0.0, 0.0);
-                for s in 0..s_count {
+                for (s, v) in v_star.iter().enumerate() {
                     let row = i * s_count + s;
                     let a = self.greedy(&actor, row, s);
                     let t = f64::from(target[row * w + a]);
                     bias += t - self.q_star[s * w + a];
-                    bias_v += t - v_star[s];
+                    bias_v += t - v;
                 }
                 let (mut max_error, mut std_sum, mut pairs) = (0.0f64, 0.0, 0usize);
                 for s in 0..s_count {
