@@ -614,13 +614,12 @@ mod tests {
         assert!(own_end > 0.1 * start, "own draws keep the members apart: {own_end}");
     }
 
-    #[test]
-    fn the_bc3_target_reads_all_k_members() {
-        // One state whose only action terminates with reward 0 and one that loops: with the
-        // tables fixed by hand, a single update's target must be the mean over all K members.
+    /// Member tables at (state 1, action 0) set to 3, 6 and 9 by hand, one stored transition
+    /// `(0, 0, r = 1, 1)`, one update at step 1: every member's new (0, 0) entry.
+    fn one_update(rule: AggregateRule) -> Vec<f64> {
         let mdp = FiniteMdp::deterministic("two", &[vec![Some(1)], vec![None]], &[vec![0.0], vec![0.0]], 1.0);
         let q_star = mdp.q_star(1e-12);
-        let est = Estimator::bc3(3);
+        let est = Estimator::new("rule", 3, Draws::Own, rule);
         let protocol = Protocol {
             name: "t".into(),
             init: Init::NearOptimal { std: 1e-9 },
@@ -630,7 +629,6 @@ mod tests {
             snapshots: 1,
         };
         let mut chunk = Chunk::new(&mdp, &q_star, &est, &protocol, &[0]);
-        // Member tables for (state 1, action 0): 3, 6, 9 (mean 6, min 3, max 9).
         for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
             chunk.tables[j * 2 + 1] = v;
         }
@@ -641,28 +639,21 @@ mod tests {
             next: 1,
         });
         chunk.update(&device());
-        for j in 0..3 {
-            // alpha = 1: the entry becomes the target r + gamma * mean = 1 + 6.
-            assert!(
-                (chunk.tables[j * 2] - 7.0).abs() < 1e-6,
-                "member {j}: {}",
-                chunk.tables[j * 2]
-            );
+        (0..3).map(|j| chunk.tables[j * 2]).collect()
+    }
+
+    #[test]
+    fn the_bc3_target_reads_all_k_members() {
+        // alpha = 1: each entry becomes the target r + gamma * rule(3, 6, 9).
+        for (rule, want) in [
+            (AggregateRule::Mean, 7.0),
+            (AggregateRule::Min, 4.0),
+            (AggregateRule::Max, 10.0),
+        ] {
+            for (j, v) in one_update(rule.clone()).into_iter().enumerate() {
+                assert!((v - want).abs() < 1e-6, "{rule:?}, member {j}: {v}");
+            }
         }
-        // The same with min: SAC's target reads the smallest.
-        let est = Estimator::new("min3", 3, Draws::Own, AggregateRule::Min);
-        let mut chunk = Chunk::new(&mdp, &q_star, &est, &protocol, &[0]);
-        for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
-            chunk.tables[j * 2 + 1] = v;
-        }
-        chunk.buffers[0].push(Stored {
-            reward: 1.0,
-            state: 0,
-            action: 0,
-            next: 1,
-        });
-        chunk.update(&device());
-        assert!((chunk.tables[0] - 4.0).abs() < 1e-6, "{}", chunk.tables[0]);
     }
 
     #[test]
