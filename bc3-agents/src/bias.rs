@@ -420,6 +420,13 @@ pub fn measure_bias(task: &BiasTask<'_>) -> Result<BiasReport, BiasError> {
         act.extend_from_slice(buffer.action(i));
     }
     let estimates = (task.estimate)(&obs, &act, pairs.len());
+    if estimates.members.is_empty() && !pairs.is_empty() {
+        return Err(BiasError::Config(
+            "the estimator returned no member values (CriticEstimates::members): the member mean and \
+             the across-member std need at least one member's values per pair (CriticEstimates::single for one critic)"
+                .into(),
+        ));
+    }
     if estimates.len() != pairs.len() || !estimates.members.len().is_multiple_of(pairs.len().max(1)) {
         return Err(BiasError::Config(format!(
             "the estimator returned {} own and {} member values for {} pairs",
