@@ -1,5 +1,5 @@
 //! What the committed result and documentation files may hold: no absolute path of the machine
-//! that wrote them (a library is named by name and version, a scratch file by a placeholder),
+//! that wrote them (a library is named by name and version, a scratch file by a marker such as `<scratch>`),
 //! so that results compare across machines and say nothing about one checkout.
 
 use std::path::{Path, PathBuf};
@@ -73,7 +73,7 @@ fn committed_results_and_docs_hold_no_absolute_paths() {
         .collect();
     assert!(
         offenders.is_empty(),
-        "absolute paths in committed files (name libraries by name and version, scratch files by a placeholder):\n{}",
+        "absolute paths in committed files (name libraries by name and version, scratch files by a marker such as <scratch>):\n{}",
         offenders.join("\n")
     );
 }
