@@ -564,18 +564,23 @@ mod tests {
         );
     }
 
+    /// The bias protocol's tables and steps (Q* + N(0, 0.1^2), constant step 0.1) at a test's size.
+    fn bias_protocol(epsilon: f64, steps: usize, snapshots: usize) -> Protocol {
+        Protocol {
+            name: "bias".into(),
+            init: Init::NearOptimal { std: 0.1 },
+            step_size: StepSize::Constant(0.1),
+            epsilon,
+            steps,
+            snapshots,
+        }
+    }
+
     #[test]
     fn results_do_not_depend_on_the_chunk_size() {
         let mdp = FiniteMdp::random(5, 3, 2, 1.0, 0.9, 20, 1);
         let q_star = mdp.q_star(1e-12);
-        let protocol = Protocol {
-            name: "bias".into(),
-            init: Init::NearOptimal { std: 0.1 },
-            step_size: StepSize::Constant(0.1),
-            epsilon: 0.2,
-            steps: 200,
-            snapshots: 2,
-        };
+        let protocol = bias_protocol(0.2, 200, 2);
         let est = Estimator::bc3(3);
         let a = run(&mdp, &q_star, &est, &protocol, &seeds(6), 6, &device()).expect("runs");
         let b = run(&mdp, &q_star, &est, &protocol, &seeds(6), 1, &device()).expect("runs");
@@ -586,14 +591,7 @@ mod tests {
     fn shared_draws_collapse_the_members_and_own_draws_do_not() {
         let mdp = FiniteMdp::random(5, 2, 2, 1.0, 0.9, 20, 2);
         let q_star = mdp.q_star(1e-12);
-        let protocol = Protocol {
-            name: "bias".into(),
-            init: Init::NearOptimal { std: 0.1 },
-            step_size: StepSize::Constant(0.1),
-            epsilon: 1.0,
-            steps: 1500,
-            snapshots: 1,
-        };
+        let protocol = bias_protocol(1.0, 1500, 1);
         let shared = run(
             &mdp,
             &q_star,

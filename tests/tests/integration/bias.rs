@@ -315,38 +315,28 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
     );
     assert!(r.bias_sem < 1e-6, "the own estimate's per-pair bias is 0 everywhere");
     // A malformed estimator is refused, not measured.
+    let measure_with = |estimate: &bc3_agents::bias::Estimator<'_>| {
+        measure_bias(&BiasTask {
+            buffer: &buffer,
+            estimate,
+            policy: &Constant(0.5),
+            make_env: &chain_factory,
+            gamma: GAMMA,
+            alpha: 0.0,
+            config: &config,
+            step: 7,
+            updates: None,
+            seed: 2,
+        })
+    };
     let short = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n - 1]);
-    let err = measure_bias(&BiasTask {
-        buffer: &buffer,
-        estimate: &short,
-        policy: &Constant(0.5),
-        make_env: &chain_factory,
-        gamma: GAMMA,
-        alpha: 0.0,
-        config: &config,
-        step: 7,
-        updates: None,
-        seed: 2,
-    });
-    assert!(err.is_err());
+    assert!(measure_with(&short).is_err());
     // An estimator that returns no member values has no member mean: refused, not read as 0.
     let memberless = |_: &[f32], _: &[f32], n: usize| CriticEstimates {
         own: vec![0.0; n],
         members: Vec::new(),
     };
-    let err = measure_bias(&BiasTask {
-        buffer: &buffer,
-        estimate: &memberless,
-        policy: &Constant(0.5),
-        make_env: &chain_factory,
-        gamma: GAMMA,
-        alpha: 0.0,
-        config: &config,
-        step: 7,
-        updates: None,
-        seed: 2,
-    })
-    .expect_err("no member values");
+    let err = measure_with(&memberless).expect_err("no member values");
     assert!(err.to_string().contains("no member values"), "{err}");
 }
 
