@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Copies the small files of every FINISHED run (one with summary.json) of the given sweeps from
 # runs/<sweep>/ into results/<sweep>/ (config.toml, eval.csv, episodes.csv, bias.csv,
-# bias-pairs.csv, summary.json; never checkpoints, metrics.csv or .rrd recordings), then
-# regenerates docs/results.md and its figures from everything under results/.
+# bias-pairs.csv, summary.json; never checkpoints, metrics.csv or .rrd recordings), brings
+# their bias files to the current columns (scripts/rewrite_bias_csv.py), then regenerates
+# docs/results.md and its figures from everything under results/.
 #
 #   scripts/collect_results.sh fig1-walker2d fig3-hopper controlled-table1-hopper
 #   BC3_BIN=target/release/bc3-bench scripts/collect_results.sh ...   (no cargo step)
@@ -23,6 +24,9 @@ for sweep in "$@"; do
     done
     echo "collected $dest"
   done
+  # Cells run by a binary older than the current bias columns (a sweep keeps its pinned binary)
+  # are brought to them from their own bias-pairs.csv (idempotent).
+  python3 scripts/rewrite_bias_csv.py "results/$sweep" >/dev/null
 done
 # BC3_BIN=path/to/bc3-bench skips the build step (a release binary of this checkout).
 if [ -n "${BC3_BIN:-}" ]; then

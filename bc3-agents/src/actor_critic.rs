@@ -217,3 +217,97 @@ impl<A: Module + TakeWeights> TrainedActor<A> {
         bc3_core::named_tensors("actor", &self.online)
     }
 }
+
+/// Test support for the Polyak call sites of both families: a small agent on random
+/// transitions, and the check that a target moved to `(1 - tau) target + tau online`.
+#[cfg(test)]
+pub(crate) mod polyak_sites {
+    use super::*;
+    use bc3_core::Transition;
+
+    impl<F> ActorCritic<F> {
+        /// The critic side (online ensemble and its target).
+        pub(crate) fn critics(&self) -> &Critics {
+            &self.shared.critics
+        }
+    }
+
+    /// A `config` agent with 16 x 16 networks and batch 32 (on flex) for 3 observations and 2
+    /// actions in [-1, 1], with a buffer of 300 random transitions.
+    pub(crate) fn small<F: Family>(mut config: AgentConfig) -> (ActorCritic<F>, ReplayBuffer) {
+        config.hidden = vec![16, 16];
+        config.batch_size = 32;
+        let device = bc3_core::device_by_name("flex").expect("flex");
+        let space = BoxSpace::new(vec![-1.0; 2], vec![1.0; 2]);
+        let (target, actor) = (
+            Box::new(config.target_rule.clone()),
+            Box::new(config.actor_rule.clone()),
+        );
+        let agent = ActorCritic::<F>::new(config, 3, &space, 5, &device, target, actor);
+        let mut buffer = ReplayBuffer::new(300, 3, 2, false);
+        let value = |i: usize, j: usize| ((i * 31 + j * 17) % 97) as f64 / 48.5 - 1.0;
+        for i in 0..300 {
+            let obs: Vec<f64> = (0..3).map(|j| value(i, j)).collect();
+            let next_obs: Vec<f64> = (0..3).map(|j| value(i + 1, j)).collect();
+            let action: Vec<f32> = (0..2).map(|j| value(i, j + 3) as f32).collect();
+            buffer.push(Transition {
+                obs: &obs,
+                action: &action,
+                reward: value(i, 7),
+                next_obs: &next_obs,
+                terminated: i % 50 == 49,
+                state: None,
+            });
+        }
+        (agent, buffer)
+    }
+
+    /// A module's parameters, flattened in visit order.
+    pub(crate) fn flat<M: Module>(m: &M) -> Vec<f32> {
+        bc3_core::named_tensors("m", m)
+            .into_iter()
+            .flat_map(|t| t.data)
+            .collect()
+    }
+
+    /// Runs 3 updates of a small `config` agent and then a 4th (a target update for policy
+    /// delays 1 and 2), and asserts that each target moved to `(1 - tau) target + tau online`:
+    /// the critics' and those `family_targets` names (`(name, target, online)`, flattened).
+    pub(crate) fn assert_fourth_update_blends<F: Family>(
+        config: AgentConfig,
+        family_targets: impl Fn(&F) -> Vec<(&'static str, Vec<f32>, Vec<f32>)>,
+    ) {
+        let (tau, name) = (config.tau, config.name.clone());
+        let (mut agent, buffer) = small::<F>(config);
+        for _ in 0..3 {
+            agent.update(&buffer);
+        }
+        let targets = |a: &ActorCritic<F>| {
+            let mut all = vec![("critic", flat(&a.critics().target), flat(&a.critics().online))];
+            all.extend(family_targets(a.family()));
+            all
+        };
+        let before = targets(&agent);
+        agent.update(&buffer);
+        for ((what, old, _), (_, new, online)) in before.iter().zip(targets(&agent)) {
+            assert_blended(old, &online, &new, tau, &format!("{name} {what} target"));
+        }
+    }
+
+    /// Asserts that `new_target` is `(1 - tau) old_target + tau online` to the bit, in the
+    /// blend's own f32 arithmetic. The three must differ, so that online and target swapped
+    /// at a call site (or the blend skipped) cannot pass.
+    pub(crate) fn assert_blended(old_target: &[f32], online: &[f32], new_target: &[f32], tau: f64, what: &str) {
+        assert_eq!(old_target.len(), online.len(), "{what}: shapes");
+        let differ = old_target.iter().zip(online).filter(|(t, s)| t != s).count();
+        assert!(differ > online.len() / 2, "{what}: online and target must differ");
+        let (keep, take) = ((1.0 - tau) as f32, tau as f32);
+        for (i, ((t, s), u)) in old_target.iter().zip(online).zip(new_target).enumerate() {
+            assert_eq!(
+                u.to_bits(),
+                (t * keep + s * take).to_bits(),
+                "{what}: parameter {i}: {u} is not (1 - {tau}) {t} + {tau} {s}"
+            );
+        }
+    }
+}

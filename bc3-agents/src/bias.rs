@@ -98,11 +98,15 @@ pub struct BiasReport {
     pub plain_normalized_bias_mean: f64,
     /// Its std (ddof 0) over pairs.
     pub plain_normalized_bias_std: f64,
-    /// Standard error of `true_value` over the M pairs, each pair's R returns averaged first
-    /// (a noise-free policy's R rollouts are copies of one, so they are not independent).
-    pub true_value_sem: f64,
-    /// Standard error of `soft_true_value`, likewise over pairs.
-    pub soft_true_value_sem: f64,
+    /// Standard error of `true_value` over the M pairs (sample std, ddof 1, of the pair means
+    /// over sqrt(M)): a noise-free policy's R rollouts are copies of one, so pairs, not
+    /// rollouts, are the independent draws. (The column `true_value_sem` of files written before
+    /// 2026-12-15 was the SEM over all M x R returns: another quantity, so another name.)
+    #[serde(default = "nan")]
+    pub true_value_sem_pairs: f64,
+    /// Standard error of `soft_true_value`, likewise over pairs (ddof 1).
+    #[serde(default = "nan")]
+    pub soft_true_value_sem_pairs: f64,
     /// Mean over pairs of the plain mean of the K critics (REDQ's estimator, one for all
     /// algorithms; equal to `estimate` for BC3 and DDPG). NaN in rows written before.
     #[serde(default = "nan")]
@@ -119,9 +123,10 @@ pub struct BiasReport {
     /// Mean over pairs of the across-member std of Q (the ensemble's diversity; 0 for K = 1).
     #[serde(default = "nan")]
     pub member_std: f64,
-    /// Standard error over pairs of the per-pair bias of `estimate` against the plain return.
+    /// Standard error over pairs (ddof 1) of the per-pair bias of `estimate` against the plain
+    /// return. (`bias_sem`, in files written before 2026-12-21, used ddof 0.)
     #[serde(default = "nan")]
-    pub bias_sem: f64,
+    pub bias_sem_pairs: f64,
     /// Env steps simulated (a noise-free policy's R rollouts from one pair are identical, so
     /// only one is simulated).
     pub env_steps: u64,
@@ -525,9 +530,13 @@ fn normalized_bias(pairs: &[PairValue], q: impl Fn(&PairValue) -> f64, g: impl F
     (mean(&v), std(&v))
 }
 
-/// Standard error of the mean of `v` (ddof 0, as numpy's `std / sqrt(n)`).
+/// Standard error of the mean of `v`: the sample std (ddof 1) over `sqrt(n)`, as scipy's
+/// `sem`; NaN for fewer than two values (no spread to estimate it from).
 fn sem(v: &[f64]) -> f64 {
-    std(v) / (v.len().max(1) as f64).sqrt()
+    if v.len() < 2 {
+        return f64::NAN;
+    }
+    (bc3_core::stats::sample_var(v) / v.len() as f64).sqrt()
 }
 
 /// The summary statistics of `raw`.
@@ -589,14 +598,14 @@ fn report(raw: &Raw<'_>, started: Instant) -> BiasReport {
         normalized_bias_std,
         plain_normalized_bias_mean,
         plain_normalized_bias_std,
-        true_value_sem: sem(&of_pairs(&|p| p.true_mean)),
-        soft_true_value_sem: sem(&of_pairs(&|p| p.soft_mean)),
+        true_value_sem_pairs: sem(&of_pairs(&|p| p.true_mean)),
+        soft_true_value_sem_pairs: sem(&of_pairs(&|p| p.soft_mean)),
         mean_estimate,
         mean_bias: mean_estimate - true_value,
         mean_soft_bias: mean_estimate - soft_true_value,
         mean_normalized_bias_mean,
         member_std: mean(&member_std),
-        bias_sem: sem(&of_pairs(&|p| p.estimate - p.true_mean)),
+        bias_sem_pairs: sem(&of_pairs(&|p| p.estimate - p.true_mean)),
         env_steps,
         seconds: started.elapsed().as_secs_f64(),
         per_pair,

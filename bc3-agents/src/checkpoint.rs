@@ -12,9 +12,17 @@
 //! one. A change to the layout gets a new magic, and [`Checkpoint::load`] keeps reading the
 //! previous magic and migrating its record (new fields with `#[serde(default)]` need no new
 //! format at all: that is how the provenance fields came in, so format-4 files written before
-//! them load with their provenance unknown, and a resume from them warns). `tests/fixtures/checkpoints/*-format4.bc3` are checkpoints committed when
-//! format 4 was current; the `checkpoint_fixture` test loads and resumes them bit-exactly, so a
-//! change that forgets the migration fails CI.
+//! them load with their provenance unknown, and a resume from them warns).
+//!
+//! `tests/fixtures/checkpoints/*-format4*.bc3` are checkpoints committed when format 4 was
+//! current, and the `checkpoint_fixture` test reads them in two kinds of test. The first checks
+//! that every field loads as written (against digests recorded in `format4-fields.toml`): no
+//! arithmetic runs, so its files and expectations never change, and a change that forgets a
+//! migration fails CI. The second resumes each file on the code path that wrote it and checks
+//! that the run continues bit for bit as one that never stopped: it depends on the training
+//! arithmetic, so an intended change to the arithmetic may replace its files (new ones of the
+//! current format, written on each code path), said in the commit with how far results moved;
+//! nothing else may.
 
 use std::collections::BTreeMap;
 use std::fs;

@@ -160,3 +160,21 @@ impl BatchPolicy for NoiseFreePolicy {
         Box::new(self.clone())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actor_critic::polyak_sites::{assert_fourth_update_blends, flat};
+
+    /// DDPG and TD3 move the actor's and the critics' targets towards the online networks at
+    /// each target update (TD3's 4th update is one, with its policy delay of 2): online and
+    /// target swapped at either call site fails here.
+    #[test]
+    fn target_updates_blend_the_online_actor_and_critics_into_their_targets() {
+        for config in [AgentConfig::ddpg(), AgentConfig::td3()] {
+            assert_fourth_update_blends::<Deterministic>(config, |f| {
+                vec![("actor", flat(&f.actor_target), flat(&f.actor.online))]
+            });
+        }
+    }
+}

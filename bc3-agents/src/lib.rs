@@ -37,7 +37,10 @@ pub use bias::{BiasError, BiasReport, BiasTask, CriticEstimates, PairValue, meas
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::SinkMarks;
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};
-pub use config::{ActorBatch, ActorKind, AgentConfig, BiasConfig, RunConfig, Temperature, TrainerConfig};
+pub use config::{
+    ActorBatch, ActorKind, AgentConfig, BiasConfig, ConfigFileError, RunConfig, Temperature, TrainerConfig,
+    read_config_table,
+};
 pub use critics::{critic_loss, soft_target, target_values};
 pub use deterministic::{Deterministic, DeterministicActorCritic};
 pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};

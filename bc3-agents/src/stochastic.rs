@@ -229,3 +229,18 @@ impl BatchPolicy for SampledPolicy {
         Box::new(self.clone())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actor_critic::polyak_sites::assert_fourth_update_blends;
+
+    /// SAC and BC3 move the critics' target towards the online ensemble at every update:
+    /// online and target swapped at the call site fails here.
+    #[test]
+    fn every_update_blends_the_online_critics_into_their_target() {
+        for config in [AgentConfig::sac(), AgentConfig::bc3()] {
+            assert_fourth_update_blends::<Stochastic>(config, |_| Vec::new());
+        }
+    }
+}

@@ -80,13 +80,7 @@ struct Sample {
 fn preset(args: &BenchTrainArgs, algo: &str, task: &str) -> Result<RunConfig> {
     let stem = task.trim_end_matches("-v5").to_lowercase();
     let path = args.presets.join(format!("{algo}-{stem}.toml"));
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "reading preset {} (--algos/--tasks name presets in --presets)",
-            path.display()
-        )
-    })?;
-    let mut run: RunConfig = toml::from_str(&text).with_context(|| format!("invalid preset {}", path.display()))?;
+    let mut run = RunConfig::from_file(&path).context("--algos/--tasks name presets in --presets")?;
     if run.env != task {
         bail!("preset {} is for {}, not {task}", path.display(), run.env);
     }

@@ -291,10 +291,12 @@ pub fn markdown_table(groups: &BTreeMap<(String, String), Vec<&RunResults>>) -> 
                     .iter()
                     .map(|p| p.1)
                     .fold(f64::NEG_INFINITY, f64::max);
-                Some(format!(
-                    " {mean:.1} ± {std:.1} ({max_of_mean:.1}; n = {}) |",
-                    finals.len()
-                ))
+                Some(if finals.len() == 1 {
+                    // One seed has no spread: its return alone, not "± 0.0".
+                    format!(" {mean:.1} ({max_of_mean:.1}; 1 seed) |")
+                } else {
+                    format!(" {mean:.1} ± {std:.1} ({max_of_mean:.1}; n = {}) |", finals.len())
+                })
             });
             md.push_str(&cell.unwrap_or_else(|| " – |".into()));
         }

@@ -566,8 +566,8 @@ fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
     let mut missing = Vec::new();
     let mut expected = 0;
     for config in sweep.get("configs")?.as_array()? {
-        let config: toml::Table =
-            toml::from_str(&std::fs::read_to_string(path.parent()?.join(config.as_str()?)).ok()?).ok()?;
+        // Its bases resolved: a config over a base may state neither the name nor the env.
+        let config = bc3_agents::read_config_table(&path.parent()?.join(config.as_str()?)).ok()?;
         let algo = config.get("agent")?.get("name")?.as_str()?.to_owned();
         let env = config.get("env")?.as_str()?.to_owned();
         for &seed in &seeds {

@@ -125,25 +125,28 @@ fn join<T: std::fmt::Display>(v: &[T]) -> String {
 }
 
 /// One row per (cell, measurement): mean and 95% half-width over seeds of every metric.
+/// The columns of `curves.csv`.
+pub const CURVES_COLUMNS: [&str; 15] = [
+    "mdp",
+    "protocol",
+    "estimator",
+    "members",
+    "draws",
+    "step",
+    "seeds",
+    "bias_mean",
+    "bias_ci95",
+    "bias_vs_v_star_mean",
+    "bias_vs_v_star_ci95",
+    "max_error_mean",
+    "max_error_ci95",
+    "member_std_ddof1_mean",
+    "member_std_ddof1_ci95",
+];
+
 fn curves_csv(cells: &[Cell]) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record([
-        "mdp",
-        "protocol",
-        "estimator",
-        "members",
-        "draws",
-        "step",
-        "seeds",
-        "bias_mean",
-        "bias_ci95",
-        "bias_vs_v_star_mean",
-        "bias_vs_v_star_ci95",
-        "max_error_mean",
-        "max_error_ci95",
-        "member_std_ddof1_mean",
-        "member_std_ddof1_ci95",
-    ])?;
+    w.write_record(CURVES_COLUMNS)?;
     for c in cells {
         for (t, &step) in c.curves.steps.iter().enumerate() {
             let cell = |f: &dyn Fn(&bc3_agents::theory::Snapshot) -> f64| {

@@ -91,9 +91,10 @@ pub struct TrainArgs {
 }
 
 /// Reads a run config with `key=value` overrides, naming the file and the offending key on error.
+/// A config may name a `base` config (a path relative to itself) and state only the keys it
+/// changes ([`bc3_agents::read_config_table`]).
 pub fn load_config(path: &Path, overrides: &[String]) -> Result<RunConfig> {
-    let text = fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-    let mut value: toml::Table = toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
+    let mut value = bc3_agents::read_config_table(path)?;
     for item in overrides {
         apply_override(&mut value, item).with_context(|| format!("invalid --set {item}"))?;
     }
@@ -323,8 +324,9 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
     });
     write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
+    let final_eval = final_eval.map_or_else(|| "none (no evaluation ran)".to_owned(), |v| format!("{v:.1}"));
     println!(
-        "{}: {} steps, final evaluation {:?}; results in {}{}",
+        "{}: {} steps, final evaluation return {}; results in {}{}",
         run.agent.name,
         summary.steps,
         final_eval,

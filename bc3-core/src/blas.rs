@@ -537,6 +537,20 @@ mod tests {
         assert_eq!(cbwr_branch_name(99), "CBWR value 99");
     }
 
+    /// MKL where it loaded; else `None` with a note (a test then skips), and a failure under
+    /// `BC3_REQUIRE_MKL`, which CI sets.
+    fn loaded_mkl_or_skip() -> Option<&'static Mkl> {
+        let mkl = mkl();
+        if mkl.is_none() {
+            assert!(
+                std::env::var("BC3_REQUIRE_MKL").is_err(),
+                "BC3_REQUIRE_MKL is set but MKL did not load: run scripts/bootstrap.sh"
+            );
+            eprintln!("MKL not present: skipped");
+        }
+        mkl
+    }
+
     /// A naive f64 product of strided operands, the independent reference.
     fn reference(
         m: usize,
@@ -571,14 +585,7 @@ mod tests {
 
     #[test]
     fn mkl_products_match_an_f64_reference_on_every_layout() {
-        let Some(mkl) = mkl() else {
-            assert!(
-                std::env::var("BC3_REQUIRE_MKL").is_err(),
-                "BC3_REQUIRE_MKL is set but MKL did not load: run scripts/bootstrap.sh"
-            );
-            eprintln!("MKL not present: skipped");
-            return;
-        };
+        let Some(mkl) = loaded_mkl_or_skip() else { return };
         let (m, n, k) = (5, 7, 6);
         let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 23) as f32 / 7.0 - 1.5).collect();
         let b: Vec<f32> = (0..k * n).map(|i| ((i * 104729) % 31) as f32 / 9.0 - 1.7).collect();
@@ -652,34 +659,92 @@ mod tests {
         assert_eq!(auto_kernel(false, false), Kernel::Gemm);
     }
 
+    /// `cblas_sgemm` seen with 64-bit integer arguments, so that a test can hand it dimensions
+    /// whose upper halves are set: an LP64 MKL reads only the lower 32 bits of each (the
+    /// System V ABI passes an `int` in the lower half of its register or 8-byte stack slot),
+    /// an ILP64 one the whole 64.
+    type SgemmWide = unsafe extern "C" fn(
+        layout: i64,
+        trans_a: i64,
+        trans_b: i64,
+        m: i64,
+        n: i64,
+        k: i64,
+        alpha: f32,
+        a: *const f32,
+        lda: i64,
+        b: *const f32,
+        ldb: i64,
+        beta: f32,
+        c: *mut f32,
+        ldc: i64,
+    );
+
+    /// A row-major product whose every integer argument carries garbage in its upper 32 bits
+    /// matches the f64 reference: MKL reads them as LP64 `int`s. The dimensions in registers
+    /// (m, n, k) arrive zero-extended in ordinary calls, and the leading dimensions on the stack
+    /// only by chance, so the ordinary product test can pass under ILP64; this one cannot.
+    #[test]
+    fn mkl_reads_every_integer_argument_as_32_bits() {
+        let Some(mkl) = loaded_mkl_or_skip() else { return };
+        let (m, n, k) = (3usize, 4usize, 5usize);
+        let a: Vec<f32> = (0..m * k).map(|i| i as f32 * 0.25 - 1.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| 0.5 - i as f32 * 0.125).collect();
+        let want = reference(m, n, k, &a, [k, 1], &b, [n, 1]);
+        let poison = |x: i32| ((0x5a5a_5a5a_i64) << 32) | i64::from(x as u32);
+        let mut c = vec![f32::NAN; m * n];
+        // SAFETY: the symbol is MKL's `cblas_sgemm`; under LP64 its arguments are read as the
+        // lower halves of the wide ones, which describe the buffers above exactly.
+        unsafe {
+            let wide: libloading::Symbol<SgemmWide> = mkl._lib.get(b"cblas_sgemm\0").expect("cblas_sgemm");
+            wide(
+                poison(ROW_MAJOR),
+                poison(NO_TRANS),
+                poison(NO_TRANS),
+                poison(m as i32),
+                poison(n as i32),
+                poison(k as i32),
+                1.0,
+                a.as_ptr(),
+                poison(k as i32),
+                b.as_ptr(),
+                poison(n as i32),
+                0.0,
+                c.as_mut_ptr(),
+                poison(n as i32),
+            );
+        }
+        for (x, y) in c.iter().zip(&want) {
+            assert!((*x as f64 - y).abs() < 1e-4, "{x} vs {y}: MKL read 64-bit integers");
+        }
+    }
+
     #[test]
     fn an_ilp64_environment_cannot_break_the_lp64_calls() {
-        if mkl().is_none() {
-            assert!(
-                std::env::var("BC3_REQUIRE_MKL").is_err(),
-                "BC3_REQUIRE_MKL is set but MKL did not load"
-            );
-            eprintln!("MKL not present: skipped");
+        if loaded_mkl_or_skip().is_none() {
             return;
         }
-        // The product test again, in a child process whose environment asks MKL for ILP64 (the
-        // layer is latched at MKL's first call, so it needs a fresh process). Without the pin
-        // MKL reads the i32 dimensions as i64 and the products come out wrong or crash.
-        let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
-            .args([
-                "--exact",
-                "blas::tests::mkl_products_match_an_f64_reference_on_every_layout",
-                "--test-threads=1",
-            ])
-            .env("MKL_INTERFACE_LAYER", "ILP64")
-            .env("BC3_REQUIRE_MKL", "1")
-            .output()
-            .expect("running the test binary");
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success() && stdout.contains("1 passed"),
-            "under MKL_INTERFACE_LAYER=ILP64: {stdout}{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        // The product tests again, in a child process whose environment asks MKL for ILP64
+        // (the layer is latched at MKL's first call, so it needs a fresh process). Without the
+        // pin MKL reads the arguments as i64: the wide-argument test then computes garbage or
+        // crashes (seen: remove `set_interface(INTERFACE_LP64)` and this test fails).
+        for test in [
+            "blas::tests::mkl_products_match_an_f64_reference_on_every_layout",
+            "blas::tests::mkl_reads_every_integer_argument_as_32_bits",
+        ] {
+            let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
+                .args(["--exact", test, "--test-threads=1"])
+                .env("MKL_INTERFACE_LAYER", "ILP64")
+                .env("BC3_REQUIRE_MKL", "1")
+                .output()
+                .expect("running the test binary");
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success() && stdout.contains("1 passed"),
+                "{test} under MKL_INTERFACE_LAYER=ILP64 ({}): {stdout}{}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
     }
 }

@@ -578,7 +578,7 @@ fn thread_ranges([batch, m, n, k]: [usize; 4]) -> Vec<(usize, usize)> {
     let rows = batch * m;
     let threads = rayon::current_num_threads().min(rows);
     if threads > 1 && batch * m * n * k >= PARALLEL_MIN_MACS {
-        row_ranges(rows, m, n, threads)
+        row_ranges(rows, [m, n, k], threads)
     } else {
         vec![(0, rows)]
     }
@@ -623,23 +623,31 @@ fn gemm_columns_match_full([batch, m, k]: [usize; 3], cols: usize, full: usize) 
 /// position within its tile whichever range it falls in.
 const ROW_ALIGN: usize = 64;
 
-/// `threads` contiguous ranges `[from, to)` covering `rows` = `batch * m` output rows (of `n`
-/// columns), about equal, each cut at a member boundary or at a multiple of [`ROW_ALIGN`] rows
-/// into a member's product. Unaligned cuts left pieces (down to a single row) that the gemm
-/// crate computes with another kernel (its matrix-vector path, or a remainder loop without
-/// FMA), so the bits depended on `--threads`; a test checks every preset's layer shapes at 1-8
-/// threads. Narrow products (`n` < [`MIN_COLS_TO_SPLIT`], the critics' output layer) are cut at
-/// member boundaries only: the gemm crate's matrix-vector kernel depends on the row count too,
-/// and their rows are cheap.
-fn row_ranges(rows: usize, m: usize, n: usize, threads: usize) -> Vec<(usize, usize)> {
-    let align = if n >= MIN_COLS_TO_SPLIT { ROW_ALIGN } else { m.max(1) };
+/// `threads` contiguous ranges `[from, to)` covering `rows` = `batch * m` output rows of the
+/// products `[m, k] @ [k, n]`, about equal, each cut at a member boundary or at a multiple of
+/// [`ROW_ALIGN`] rows into a member's product, leaving at least [`ROW_ALIGN`] rows on both
+/// sides. Unaligned cuts left pieces (down to a single row) that the gemm crate computes with
+/// another kernel (its matrix-vector path, or a remainder loop without FMA), and so did an
+/// aligned cut into a member of 64q + r rows (a piece of r rows): the bits depended on
+/// `--threads`. Cuts are at member boundaries only for narrow products (`n` <
+/// [`MIN_COLS_TO_SPLIT`], the critics' output layer: the gemm crate's matrix-vector kernel
+/// depends on the row count too, and their rows are cheap) and for products deeper than
+/// [`MAX_SPLIT_DEPTH`] at most 64 columns wide (the gemm crate blocks their depth one way
+/// for calls of at most 64 x 64 and another for larger ones). The property test
+/// `thread_invariance_shapes` checks random shapes at 1-8 threads for both kernels.
+fn row_ranges(rows: usize, [m, n, k]: [usize; 3], threads: usize) -> Vec<(usize, usize)> {
+    let whole_members = n < MIN_COLS_TO_SPLIT || (k > MAX_SPLIT_DEPTH && n <= 64);
+    let align = if whole_members { m.max(1) } else { ROW_ALIGN };
     let per = rows.div_ceil(threads.max(1));
     let mut cuts = vec![0];
     for t in 1..threads {
         let p = (t * per).min(rows);
         let (member, r) = (p / m, p % m);
         let aligned = ((r + align / 2) / align) * align;
-        let cut = if aligned >= m {
+        // A cut leaves both sides of the member at least `align` rows (or none): a shorter
+        // remainder (down to the single row of a member of 64q + 1 rows) would run on another
+        // kernel path than the whole member does on one thread.
+        let cut = if aligned > 0 && aligned + align > m {
             (member + 1) * m
         } else {
             member * m + aligned
@@ -653,6 +661,10 @@ fn row_ranges(rows: usize, m: usize, n: usize, threads: usize) -> Vec<(usize, us
 
 /// Products with fewer columns than this are split across threads at member boundaries only.
 const MIN_COLS_TO_SPLIT: usize = 16;
+
+/// The gemm crate's deepest product summed in one depth block whatever the shape (its small
+/// path takes `min(k, 512)`, its general one `k` split into equal blocks of about 512).
+const MAX_SPLIT_DEPTH: usize = 512;
 
 /// Products below this many multiply-adds run on the calling thread (acting, tiny layers).
 const PARALLEL_MIN_MACS: usize = 1 << 18;
@@ -798,7 +810,7 @@ mod tests {
             (5, 1280, 2),
         ] {
             let rows = batch * m;
-            let ranges = row_ranges(rows, m, 256, threads);
+            let ranges = row_ranges(rows, [m, 256, 256], threads);
             assert!(ranges.len() <= threads);
             assert_eq!(ranges.first().map(|r| r.0), Some(0));
             assert_eq!(ranges.last().map(|r| r.1), Some(rows));
@@ -815,13 +827,32 @@ mod tests {
         // Walker2d BC3's first-layer weight gradient (5 members x 23 rows) at 8 threads: cuts only
         // at member boundaries, never a 1-row piece.
         assert!(
-            row_ranges(115, 23, 256, 8)
+            row_ranges(115, [23, 256, 256], 8)
                 .iter()
                 .all(|&(a, b)| a % 23 == 0 && b % 23 == 0)
         );
+        // A member of 64q + 1 rows: no piece of it shorter than ROW_ALIGN rows at any count.
+        for q in 1..16 {
+            let m = 64 * q + 1;
+            for threads in 2..=8 {
+                for (cut, _) in row_ranges(2 * m, [m, 256, 256], threads) {
+                    let r = cut % m;
+                    assert!(
+                        r == 0 || (r >= ROW_ALIGN && m - r >= ROW_ALIGN),
+                        "{m} rows at {threads}: cut {r} rows into a member"
+                    );
+                }
+            }
+        }
+        // Deeper than 512 and at most 64 columns: whole members only.
+        assert!(
+            row_ranges(1024, [1024, 16, 513], 4)
+                .iter()
+                .all(|&(a, b)| a % 1024 == 0 && b % 1024 == 0)
+        );
         // The output layer (1 column): whole members only.
         assert!(
-            row_ranges(6400, 1280, 1, 8)
+            row_ranges(6400, [1280, 1, 256], 8)
                 .iter()
                 .all(|&(a, b)| a % 1280 == 0 && b % 1280 == 0)
         );

@@ -8,13 +8,12 @@
 //! - [`replay`]: the [`ReplayBuffer`] with bagged sampling ([`BaggingMode`]).
 //! - [`ensemble_op`]: the ensemble's affine layer as one fused backend operation.
 //! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
-//! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]).
+//! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]), subnormals flushed.
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`product_flops`]: the FLOPs of the fused kernel's products, counted per thread.
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report;
 //!   [`bootstrap`]: IQM, stratified bootstrap intervals, probability of improvement, profiles.
-//! - [`subnormal`]: f32 arithmetic with subnormals flushed to zero (the fused Adam pass).
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
@@ -43,7 +42,6 @@ pub mod product_flops;
 pub mod replay;
 pub mod seeding;
 pub mod stats;
-pub mod subnormal;
 pub mod take_weights;
 pub mod wrapper;
 

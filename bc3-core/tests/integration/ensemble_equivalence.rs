@@ -465,9 +465,17 @@ fn fused_relu_case(threads: usize, kernel: &str) {
                 ]
             };
             let (fused, separate) = (run(true), run(false));
+            // The edge is a pre-activation of exactly zero (either sign), not a zero output: any
+            // negative pre-activation gives a +0 output.
+            let pre = vec3(ensemble_affine(
+                x.clone().without_autodiff(),
+                w.clone().without_autodiff(),
+                b.clone().without_autodiff(),
+            ));
+            let zeros = pre.iter().filter(|v| **v == 0.0).count();
             assert!(
-                fused[0].contains(&0u32),
-                "{what}: the case has no exact zero, so it tests no edge"
+                zeros >= d_hid / 2,
+                "{what}: {zeros} pre-activations are exactly 0, so the case tests no edge"
             );
             for (part, (a, b)) in ["output", "dx", "dw", "db"].iter().zip(fused.iter().zip(&separate)) {
                 assert_eq!(a, b, "{what}: {part} differs from relu(affine)");

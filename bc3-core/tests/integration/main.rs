@@ -7,3 +7,4 @@ mod first_layer_blocks;
 mod leading_members;
 mod rule_grammar_fuzz;
 mod thread_invariance;
+mod thread_invariance_shapes;

@@ -225,12 +225,16 @@ fn monte_carlo_values_match_the_analytic_chain_within_their_confidence_interval(
         "MC mean is {z:.2} standard errors from the analytic value"
     );
     assert!(
-        (r.true_value - analytic_mean).abs() < 4.5 * r.true_value_sem.max(1e-9),
+        (r.true_value - analytic_mean).abs() < 4.5 * r.true_value_sem_pairs.max(1e-9),
         "true value {} vs analytic {analytic_mean} (s.e. {})",
         r.true_value,
-        r.true_value_sem
+        r.true_value_sem_pairs
     );
-    assert!((r.bias - 1.0).abs() < 4.5 * r.true_value_sem + 1e-6, "bias {}", r.bias);
+    assert!(
+        (r.bias - 1.0).abs() < 4.5 * r.true_value_sem_pairs + 1e-6,
+        "bias {}",
+        r.bias
+    );
     // REDQ's normalisation divides by the SOFT return per pair (what REDQ's code does for its
     // soft critics); the plain variant by the plain return. Recomputed from the per-pair values.
     let norm = |g: fn(&bc3_agents::PairValue) -> f64| -> (f64, f64) {
@@ -303,17 +307,21 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
         assert!((p.mean_estimate - p.estimate - 4.0).abs() < 1e-6);
     }
     // A noise-free policy's R rollouts are copies: the standard error is over the M pairs
-    // (std of the pair means / sqrt(M)), not over M x R returns (which would be sqrt(R) smaller).
+    // (sample std, ddof 1, of the pair means / sqrt(M)), not over M x R returns (which would
+    // be sqrt(R) smaller).
     let means: Vec<f64> = r.per_pair.iter().map(|p| p.true_mean).collect();
     let m = means.iter().sum::<f64>() / means.len() as f64;
-    let sd = (means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / means.len() as f64).sqrt();
+    let sd = (means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (means.len() - 1) as f64).sqrt();
     assert!(
-        (r.true_value_sem - sd / 50f64.sqrt()).abs() < 1e-12,
+        (r.true_value_sem_pairs - sd / 50f64.sqrt()).abs() < 1e-12,
         "{} vs {}",
-        r.true_value_sem,
+        r.true_value_sem_pairs,
         sd / 50f64.sqrt()
     );
-    assert!(r.bias_sem < 1e-6, "the own estimate's per-pair bias is 0 everywhere");
+    assert!(
+        r.bias_sem_pairs < 1e-6,
+        "the own estimate's per-pair bias is 0 everywhere"
+    );
     // A malformed estimator is refused, not measured.
     let measure_with = |estimate: &bc3_agents::bias::Estimator<'_>| {
         measure_bias(&BiasTask {
@@ -551,7 +559,7 @@ fn training_measures_bias_every_bias_every_steps() {
         );
         for (_, r) in &reports {
             assert_eq!(r.per_pair.len(), 40);
-            assert!(r.estimate.is_finite() && r.true_value.is_finite() && r.true_value_sem > 0.0);
+            assert!(r.estimate.is_finite() && r.true_value.is_finite() && r.true_value_sem_pairs > 0.0);
             // Hopper's returns over at most 1000 steps of rewards of order 1.
             assert!(r.true_value.abs() < 1000.0, "{}: {}", preset.name, r.true_value);
             assert!(

@@ -1,12 +1,23 @@
-//! Checkpoints written by an earlier bc3 keep loading. `tests/fixtures/checkpoints/` holds small
-//! checkpoints committed when their format was current (format 4: SAC and BC3 on Hopper-v5 after
-//! 300 env steps, 100 of them with updates), one pair per matrix-product kernel and CPU code path:
-//! `*-format4.bc3` written with MKL on an Intel Xeon with AVX-512 (2026-12-15),
-//! `*-format4-gemm.bc3` with the gemm crate's AVX2/FMA kernels (an AMD Zen 3, 2026-12-17) and
-//! `*-format4-gemm-avx512.bc3` with its AVX-512 kernels (an AMD Zen 4, 2026-12-20). Each is loaded
-//! by today's code, resumed under the kernel that wrote it, and must continue exactly as a run
-//! from the same start that never stopped: a format change that does not migrate the previous
-//! format, or a change to the training arithmetic, fails here.
+//! Checkpoints written by an earlier bc3 keep loading, and a resume reproduces a run's bits.
+//! `tests/fixtures/checkpoints/` holds small checkpoints committed when their format was current
+//! (format 4: SAC and BC3 on Hopper-v5 after 300 env steps, 100 of them with updates), one pair
+//! per matrix-product kernel and CPU code path: `*-format4.bc3` written with MKL on an Intel Xeon
+//! with AVX-512 (2026-12-15), `*-format4-gemm.bc3` with the gemm crate's AVX2/FMA kernels (an AMD
+//! Zen 3, 2026-12-17) and `*-format4-gemm-avx512.bc3` with its AVX-512 kernels (an AMD Zen 4,
+//! 2026-12-20). Two kinds of test read them:
+//!
+//! 1. **The format loads** (`format_4_fixtures_load_with_every_field_as_written`): every field
+//!    of each file comes back as written: counters, config, kernel, and a digest of every
+//!    network's and optimiser's bytes, every RNG stream's position and every replay transition,
+//!    against `format4-fields.toml` (recorded once, when the files were current). No arithmetic
+//!    runs, so this kind never changes: a format change that does not migrate format 4 fails it.
+//! 2. **A resume reproduces the run** (`..._resumes_exactly_on_its_code_path`): the fixture,
+//!    resumed under the kernel that wrote it, continues exactly as a run from the same start
+//!    that never stopped. This kind depends on the training arithmetic: an intended change to it
+//!    (a new kernel path, another rounding) makes today's straight run leave the fixture's
+//!    state, and is the one case in which its fixtures may be replaced, by new files of the
+//!    current format written on each code path (`BC3_WRITE_FIXTURES=1`, see below), with the
+//!    change and its size said in the commit. The files of kind 1 stay as they are.
 //!
 //! Bits are per kernel and CPU code path, so each fixture is compared bit for bit where this
 //! machine runs the code path that wrote it, and elsewhere every logged number to a relative
@@ -20,10 +31,10 @@
 //! Architecture processors" (`MKL_VERBOSE`) and rounds differently from the Xeon (relative 1.7e-7
 //! on the first update after resuming).
 //!
-//! To add the fixture of a new format, kernel or code path (never replace an old one), on a
-//! machine that runs that path:
+//! To add the fixture of a new format, kernel or code path (never replace a format's files of
+//! kind 1), on a machine that runs that path:
 //! `BC3_WRITE_FIXTURES=1 cargo test --release --workspace --test integration checkpoint_fixture`,
-//! then commit the new files.
+//! then commit the new files (and the new entries of `format4-fields.toml`).
 
 use std::path::PathBuf;
 
@@ -177,7 +188,6 @@ fn check(preset: AgentConfig, path: CodePath) {
 
 /// [`check`] on the calling thread, whose products run `code_path`'s kernel.
 fn check_on(preset: AgentConfig, code_path: CodePath) {
-    let kernel = code_path.kernel();
     let name = preset.name.clone();
     let (agent_config, trainer_config) = configs(preset);
     let path = code_path.fixture(&name);
@@ -190,24 +200,10 @@ fn check_on(preset: AgentConfig, code_path: CodePath) {
         t.save(&path).unwrap();
         eprintln!("wrote {}", path.display());
     }
+    // That it loads with every field as written is kind 1's test; here it is resumed.
     let checkpoint = Checkpoint::load(&path).unwrap_or_else(|e| {
         panic!("{name}: the committed fixture no longer loads: migrate its format in Checkpoint::load ({e})")
     });
-    assert_eq!(
-        (checkpoint.state.step, checkpoint.agent.updates),
-        (AT, AT - 200),
-        "{name}"
-    );
-    assert_eq!(
-        checkpoint.agent.config, agent_config,
-        "{name}: the fixture's agent config"
-    );
-    // The MKL fixtures predate the checkpoint's kernel field (they were written with MKL).
-    assert_eq!(
-        checkpoint.kernel.as_deref().unwrap_or(Kernel::Mkl.name()),
-        kernel.name(),
-        "{name}: the kernel that wrote the fixture"
-    );
 
     // The same run, never stopped.
     let (mut a, mut env, mut eval_env) = build(&agent_config);
@@ -247,6 +243,129 @@ fn check_on(preset: AgentConfig, code_path: CodePath) {
             "{name} ({code_path:?}): not this CPU's code path: compared to a relative {REL:e}, worst {worst:.2e}"
         );
     }
+}
+
+/// What kind 1 compares: each field of a loaded checkpoint as a value or a digest.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct Fields {
+    env: String,
+    step: u64,
+    updates: u64,
+    kernel: Option<String>,
+    buffer_len: usize,
+    /// FNV-1a 64 of every transition's observation, action, reward, next observation and flag.
+    buffer: String,
+    /// FNV-1a 64 of each network's burnpack bytes.
+    modules: std::collections::BTreeMap<String, String>,
+    /// FNV-1a 64 of each optimiser's burnpack bytes.
+    optimizers: std::collections::BTreeMap<String, String>,
+    /// Each RNG stream as `seed digest / stream / word position`.
+    rngs: std::collections::BTreeMap<String, String>,
+}
+
+/// FNV-1a, 64 bits: a digest that is the same on every machine and Rust version.
+fn fnv(bytes: impl IntoIterator<Item = u8>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The digest of each named byte blob.
+fn blobs<'a, B: AsRef<[u8]> + 'a>(
+    m: impl IntoIterator<Item = (&'a String, &'a B)>,
+) -> std::collections::BTreeMap<String, String> {
+    m.into_iter()
+        .map(|(k, v)| (k.clone(), fnv(v.as_ref().iter().copied())))
+        .collect()
+}
+
+fn fields(c: &Checkpoint) -> Fields {
+    let floats = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let b = &c.buffer;
+    let mut buffer = Vec::new();
+    for i in 0..b.len() {
+        buffer.extend(floats(b.obs(i)));
+        buffer.extend(floats(b.action(i)));
+        buffer.extend(b.reward(i).to_le_bytes());
+        buffer.extend(floats(b.next_obs(i)));
+        buffer.push(u8::from(b.terminated(i)));
+    }
+    Fields {
+        env: c.env.clone(),
+        step: c.state.step,
+        updates: c.agent.updates,
+        kernel: c.kernel.clone(),
+        buffer_len: b.len(),
+        buffer: fnv(buffer),
+        modules: blobs(&c.agent.modules),
+        optimizers: blobs(&c.agent.optimizers),
+        rngs: c
+            .agent
+            .rngs
+            .iter()
+            .map(|(k, r)| {
+                (
+                    k.clone(),
+                    format!("{} / {} / {}", fnv(r.get_seed()), r.get_stream(), r.get_word_pos()),
+                )
+            })
+            .collect(),
+    }
+}
+
+/// Kind 1: each committed format-4 file loads with every field as it was written, recorded in
+/// `format4-fields.toml` (no arithmetic runs: this never changes with the training code).
+#[test]
+fn format_4_fixtures_load_with_every_field_as_written() {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/checkpoints/format4-fields.toml");
+    let mut recorded: std::collections::BTreeMap<String, Fields> = std::fs::read_to_string(&manifest)
+        .ok()
+        .map(|t| toml::from_str(&t).expect("format4-fields.toml parses"))
+        .unwrap_or_default();
+    let write = std::env::var_os("BC3_WRITE_FIXTURES").is_some();
+    let mut missing = Vec::new();
+    for path in [CodePath::MklIntelAvx512, CodePath::GemmAvx2, CodePath::GemmAvx512] {
+        for preset in [AgentConfig::sac(), AgentConfig::bc3()] {
+            let file = path.fixture(&preset.name);
+            let key = file.file_stem().and_then(|s| s.to_str()).expect("name").to_owned();
+            let checkpoint = Checkpoint::load(&file).unwrap_or_else(|e| {
+                panic!("{key}: the committed fixture no longer loads: migrate its format in Checkpoint::load ({e})")
+            });
+            let (agent_config, trainer_config) = configs(preset);
+            assert_eq!(checkpoint.agent.config, agent_config, "{key}: the agent config");
+            assert_eq!(checkpoint.trainer, trainer_config, "{key}: the trainer config");
+            // The MKL fixtures predate the checkpoint's kernel field (they were written with MKL).
+            assert_eq!(
+                checkpoint.kernel.as_deref().unwrap_or(Kernel::Mkl.name()),
+                path.kernel().name(),
+                "{key}: the kernel that wrote it"
+            );
+            let got = fields(&checkpoint);
+            assert_eq!(
+                (got.step, got.updates, got.buffer_len),
+                (AT, AT - 200, AT as usize),
+                "{key}"
+            );
+            match recorded.get(&key) {
+                Some(want) => assert_eq!(&got, want, "{key}: a field no longer loads as written"),
+                None if write => {
+                    recorded.insert(key, got);
+                }
+                None => missing.push(key),
+            }
+        }
+    }
+    if write {
+        std::fs::write(&manifest, toml::to_string(&recorded).expect("toml")).expect("writing the manifest");
+    }
+    assert!(
+        missing.is_empty(),
+        "no recorded fields for {missing:?} in {}",
+        manifest.display()
+    );
 }
 
 #[test]

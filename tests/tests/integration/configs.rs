@@ -10,8 +10,7 @@ fn every_shipped_config_is_valid() {
         for entry in std::fs::read_dir(root.join(dir)).unwrap() {
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
-                let text = std::fs::read_to_string(&path).unwrap();
-                let run: RunConfig = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let run = RunConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
                 run.agent
                     .validate()
                     .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -41,21 +40,17 @@ fn unknown_keys_are_rejected_with_their_name() {
 
 #[test]
 fn the_paper_presets_differ_only_in_the_documented_alpha() {
-    let load = |name: &str| -> RunConfig {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../configs/paper/{name}.toml"));
-        toml::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
-    let (table, text) = (load("bc3-hopper"), load("bc3-text-alpha-hopper"));
+    let (table, text) = (load("paper/bc3-hopper.toml"), load("paper/bc3-text-alpha-hopper.toml"));
     assert_eq!(table.agent, bc3_agents::AgentConfig::bc3());
     assert_eq!(text.agent, bc3_agents::AgentConfig::bc3_text_alpha());
 }
 
+/// `configs/<rel>`, its bases resolved.
 fn load(rel: &str) -> RunConfig {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../configs")
         .join(rel);
-    toml::from_str(&std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    RunConfig::from_file(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
 const TASKS: [(&str, &str); 6] = [
@@ -108,38 +103,30 @@ fn the_ablations_change_only_what_they_ablate() {
     }
 }
 
-/// Every leaf of a TOML table as `dotted.key -> value`.
-fn leaves(prefix: &str, table: &toml::Table, out: &mut std::collections::BTreeMap<String, toml::Value>) {
-    for (k, v) in table {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
-        match v {
-            toml::Value::Table(t) if key != "agent.temperature" => leaves(&key, t, out),
-            _ => {
-                out.insert(key, v.clone());
-            }
-        }
-    }
-}
-
-fn flat(rel: &str) -> std::collections::BTreeMap<String, toml::Value> {
+/// The keys `configs/<rel>` states itself (its `base` not resolved), as `section.key`.
+fn own_keys(rel: &str) -> (Option<String>, Vec<String>) {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../configs")
         .join(rel);
     let table: toml::Table = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
-    let mut out = std::collections::BTreeMap::new();
-    leaves("", &table, &mut out);
-    // Parsing as RunConfig as well makes sure no key is silently ignored.
-    load(rel);
-    out
+    let base = table.get("base").and_then(|b| b.as_str()).map(str::to_owned);
+    let mut keys = Vec::new();
+    for (section, value) in &table {
+        match value.as_table() {
+            Some(t) => keys.extend(t.keys().map(|k| format!("{section}.{k}"))),
+            None if section != "base" => keys.push(section.clone()),
+            None => {}
+        }
+    }
+    keys.sort();
+    (base, keys)
 }
 
+/// Each controlled SAC file is laid over its BC3 partner and states only the critic ensemble's
+/// keys, so that the pair differs in nothing else by construction; the Table 1 BC3 is the
+/// paper preset under another label, and the text-alpha BC3 changes only alpha and Adam's rate.
 #[test]
 fn each_controlled_pair_differs_only_in_the_critic_ensemble() {
-    // Sorted, as the differing keys come out of the BTreeMap.
     const ENSEMBLE_KEYS: [&str; 5] = [
         "agent.actor_rule",
         "agent.bagging",
@@ -149,19 +136,15 @@ fn each_controlled_pair_differs_only_in_the_critic_ensemble() {
     ];
     for variant in ["table1", "text-alpha"] {
         for (file, env) in TASKS {
-            let (bc3, sac) = (
-                flat(&format!("controlled/bc3-{variant}-{file}.toml")),
-                flat(&format!("controlled/sac-{variant}-{file}.toml")),
+            let (base, keys) = own_keys(&format!("controlled/sac-{variant}-{file}.toml"));
+            assert_eq!(
+                base.as_deref(),
+                Some(format!("bc3-{variant}-{file}.toml").as_str()),
+                "{variant}/{file}"
             );
             assert_eq!(
-                bc3.keys().collect::<Vec<_>>(),
-                sac.keys().collect::<Vec<_>>(),
-                "{variant}/{file}: the two files set different keys"
-            );
-            let differing: Vec<&str> = bc3.keys().filter(|k| bc3[*k] != sac[*k]).map(String::as_str).collect();
-            assert_eq!(
-                differing, ENSEMBLE_KEYS,
-                "{variant}/{file}: the pair must differ in exactly the ensemble keys"
+                keys, ENSEMBLE_KEYS,
+                "{variant}/{file}: the SAC file must state only the ensemble keys"
             );
             let (b, s) = (
                 load(&format!("controlled/bc3-{variant}-{file}.toml")),
@@ -210,9 +193,7 @@ fn every_sweep_file_names_existing_valid_configs() {
         let sweep: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         for config in sweep["configs"].as_array().unwrap() {
             let config = path.parent().unwrap().join(config.as_str().unwrap());
-            let text = std::fs::read_to_string(&config)
-                .unwrap_or_else(|e| panic!("{}: {}: {e}", path.display(), config.display()));
-            toml::from_str::<RunConfig>(&text).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
+            RunConfig::from_file(&config).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         }
     }
 }
