@@ -51,12 +51,13 @@ impl AgentBuilder {
 
     /// Builds the agent for `obs_dim` observations and actions in `action_space`.
     pub fn build(
-        self,
+        mut self,
         obs_dim: usize,
         action_space: &BoxSpace,
         seed: u64,
         device: &Device,
     ) -> Result<Box<dyn Agent>, ConfigError> {
+        let (target_rule, actor_rule) = (self.target_rule.take(), self.actor_rule.take());
         let c = &self.config;
         let err = |reason: String| ConfigError {
             name: c.name.clone(),
@@ -66,24 +67,49 @@ impl AgentBuilder {
         if !action_space.is_bounded() {
             return Err(err("the action space must be bounded to scale a tanh policy".into()));
         }
+        // The config's rules, a registered one built once by its factory (a rule set on the
+        // builder replaces the config's).
+        let target = match target_rule {
+            Some(rule) => rule,
+            None => c
+                .target_rule
+                .resolve()
+                .map_err(|e| err(format!("agent.target_rule: {e}")))?,
+        };
+        let actor = match actor_rule {
+            Some(rule) => rule,
+            None => c
+                .actor_rule
+                .resolve()
+                .map_err(|e| err(format!("agent.actor_rule: {e}")))?,
+        };
         let kind = c.actor;
         Ok(match kind {
-            ActorKind::Stochastic => self.into_agent::<Stochastic>(obs_dim, action_space, seed, device),
-            ActorKind::Deterministic => self.into_agent::<Deterministic>(obs_dim, action_space, seed, device),
+            ActorKind::Stochastic => self.into_agent::<Stochastic>(obs_dim, action_space, seed, device, target, actor),
+            ActorKind::Deterministic => {
+                self.into_agent::<Deterministic>(obs_dim, action_space, seed, device, target, actor)
+            }
         })
     }
 
-    /// The agent of family `F` (the config validated), with the rules set or the config's.
+    /// The agent of family `F` (the config validated) with the given rules.
     fn into_agent<F: Family + 'static>(
         self,
         obs_dim: usize,
         space: &BoxSpace,
         seed: u64,
         device: &Device,
+        target: Box<dyn Aggregate>,
+        actor: Box<dyn Aggregate>,
     ) -> Box<dyn Agent> {
-        let c = self.config;
-        let target = self.target_rule.unwrap_or_else(|| Box::new(c.target_rule.clone()));
-        let actor = self.actor_rule.unwrap_or_else(|| Box::new(c.actor_rule.clone()));
-        Box::new(ActorCritic::<F>::new(c, obs_dim, space, seed, device, target, actor))
+        Box::new(ActorCritic::<F>::new(
+            self.config,
+            obs_dim,
+            space,
+            seed,
+            device,
+            target,
+            actor,
+        ))
     }
 }

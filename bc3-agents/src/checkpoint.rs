@@ -92,6 +92,11 @@ pub struct AgentState {
     pub rngs: BTreeMap<String, ChaCha8Rng>,
     /// Updates done.
     pub updates: u64,
+    /// Each aggregation rule's own [`bc3_core::Aggregate::name`] (`target`, `actor`) as the run
+    /// used it: a resume whose rule names itself otherwise (another rule under the config's
+    /// name, or a rule set on the builder) is refused. Empty in checkpoints written before.
+    #[serde(default)]
+    pub rules: BTreeMap<String, String>,
 }
 
 impl AgentState {
@@ -102,6 +107,7 @@ impl AgentState {
             obs_dim,
             act_dim,
             modules: BTreeMap::new(),
+            rules: BTreeMap::new(),
             optimizers: BTreeMap::new(),
             rngs: BTreeMap::new(),
             updates,
@@ -118,8 +124,10 @@ impl AgentState {
         }
         if &self.config != config {
             return Err(CheckpointError::Incompatible(format!(
-                "it holds agent '{}' with another configuration than this run's '{}'",
-                self.config.name, config.name
+                "it holds agent '{}' with another configuration than this run's '{}' ({})",
+                self.config.name,
+                config.name,
+                config_differences(&self.config, config)
             )));
         }
         Ok(())
@@ -132,6 +140,22 @@ impl AgentState {
             .cloned()
             .ok_or_else(|| CheckpointError::Incompatible(format!("no RNG stream '{name}'")))
     }
+}
+
+/// The keys in which two agent configs differ, each with the checkpoint's value and this run's.
+fn config_differences(written: &AgentConfig, now: &AgentConfig) -> String {
+    let table = |c: &AgentConfig| toml::Table::try_from(c).unwrap_or_default();
+    let (a, b) = (table(written), table(now));
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let shown = |v: Option<&toml::Value>| v.map_or_else(|| "unset".to_owned(), toml::Value::to_string);
+    let differing: Vec<String> = keys
+        .into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| format!("{k}: {} in the checkpoint, {} here", shown(a.get(k)), shown(b.get(k))))
+        .collect();
+    differing.join("; ")
 }
 
 /// A module's parameters as bytes.

@@ -154,10 +154,24 @@ impl Critics {
         state.rngs.insert("sample".into(), self.sample_rng.clone());
         state.rngs.insert("noise".into(), self.noise_rng.clone());
         state.rngs.insert("aggregate".into(), self.agg_ctx.rng.clone());
+        state.rules.insert("target".into(), self.target_rule.name());
+        state.rules.insert("actor".into(), self.actor_rule.name());
     }
 
     /// Restores what [`Critics::save`] stored.
     pub fn load(&mut self, state: &AgentState) -> Result<(), CheckpointError> {
+        // The rules this agent runs must be the ones the checkpoint's run used, by their own
+        // names (a config names the rule; the binary decides what that name computes).
+        for (which, rule) in [("target", &self.target_rule), ("actor", &self.actor_rule)] {
+            if let Some(written) = state.rules.get(which)
+                && *written != rule.name()
+            {
+                return Err(CheckpointError::Incompatible(format!(
+                    "the checkpoint's {which} rule is '{written}', this agent's is '{}': resume with the binary and rule that wrote it",
+                    rule.name()
+                )));
+            }
+        }
         self.online = load_module(self.online.clone(), "critic", state)?;
         self.target = load_module(self.target.clone(), "target", state)?;
         self.opt = load_optimizer(adam(), "critic", state)?;

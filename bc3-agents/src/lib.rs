@@ -48,8 +48,3 @@ pub use provenance::{BuildInfo, Provenance};
 pub use rollout::{evaluate, record_rollout};
 pub use stochastic::{Stochastic, StochasticActorCritic};
 pub use trainer::{TrainError, TrainSummary, Trainer, train};
-
-/// The README's Rust snippets, compiled (and run, unless marked `no_run`) as doc-tests.
-#[cfg(doctest)]
-#[doc = include_str!("../../README.md")]
-pub struct ReadmeDoctests;

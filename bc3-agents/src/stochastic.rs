@@ -237,6 +237,49 @@ mod tests {
 
     /// SAC and BC3 move the critics' target towards the online ensemble at every update:
     /// online and target swapped at the call site fails here.
+    /// A rule that names itself as told (and averages).
+    struct Named(&'static str);
+
+    impl bc3_core::Aggregate for Named {
+        fn aggregate(&self, q: Tensor<2>, _ctx: &mut bc3_core::AggregateCtx) -> Tensor<1> {
+            q.mean_dim(0).squeeze_dim(0)
+        }
+        fn name(&self) -> String {
+            self.0.into()
+        }
+    }
+
+    /// A checkpoint records its rules' own names and loads only into an agent whose rules name
+    /// themselves alike: the same config string computing another rule is refused, both named.
+    #[test]
+    fn a_checkpoint_loads_only_into_an_agent_whose_rules_name_themselves_alike() {
+        use crate::agent::Agent;
+        let device = bc3_core::device_by_name("flex").expect("flex");
+        let space = bc3_core::BoxSpace::new(vec![-1.0], vec![1.0]);
+        let config = AgentConfig {
+            hidden: vec![8],
+            batch_size: 4,
+            ..AgentConfig::bc3()
+        };
+        let make = |target: &'static str| {
+            crate::actor_critic::ActorCritic::<Stochastic>::new(
+                config.clone(),
+                3,
+                &space,
+                0,
+                &device,
+                Box::new(Named(target)),
+                Box::new(Named("mean")),
+            )
+        };
+        let state = make("rule-a").save_state();
+        assert_eq!(state.rules.get("target").map(String::as_str), Some("rule-a"));
+        assert_eq!(state.rules.get("actor").map(String::as_str), Some("mean"));
+        make("rule-a").load_state(&state).expect("the same rule loads");
+        let err = make("rule-b").load_state(&state).expect_err("another rule").to_string();
+        assert!(err.contains("'rule-a'") && err.contains("'rule-b'"), "{err}");
+    }
+
     #[test]
     fn every_update_blends_the_online_critics_into_their_target() {
         for config in [AgentConfig::sac(), AgentConfig::bc3()] {

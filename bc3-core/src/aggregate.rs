@@ -98,11 +98,20 @@ pub enum AggregateRule {
     },
     /// `(1 - lambda) * a + lambda * b`.
     Lerp(Box<AggregateRule>, Box<AggregateRule>, f64),
+    /// A rule registered by name in this process ([`crate::rule_registry`]), with the numeric
+    /// parameters its name was given.
+    Registered {
+        /// The registered name.
+        name: String,
+        /// `name(p1,p2)`'s parameters (empty for a bare name).
+        params: Vec<f64>,
+    },
 }
 
 /// The config-string grammar, quoted in parse errors.
 pub const GRAMMAR: &str = "rule := min | mean | max | first | redq(M) | trimmed-mean(LOW,HIGH) | mean-std(BETA) \
-                           | lerp(RULE,RULE,LAMBDA); e.g. \"mean\", \"redq(2)\", \"lerp(min,mean,0.25)\"";
+                           | lerp(RULE,RULE,LAMBDA) | NAME | NAME(X,...) for a rule this binary registers; \
+                           e.g. \"mean\", \"redq(2)\", \"lerp(min,mean,0.25)\"";
 
 /// A config string that is not a rule.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -127,8 +136,34 @@ impl AggregateRule {
                 "trimmed-mean({drop_low},{drop_high}) drops all K = {k} members"
             )),
             Self::Lerp(a, b, _) => a.validate(k).and(b.validate(k)),
+            Self::Registered { .. } => self.registered().map(|_| ()),
             _ => Ok(()),
         }
+    }
+
+    /// A registered rule built by its factory from its parameters; `Err` names the rule and
+    /// what is wrong (not registered in this binary, bad parameters).
+    fn registered(&self) -> Result<Box<dyn Aggregate>, String> {
+        let Self::Registered { name, params } = self else {
+            return Err(format!("{self} is a built-in rule"));
+        };
+        let factory = crate::rule_registry::registered_rule(name).ok_or_else(|| {
+            format!(
+                "rule '{name}' is not registered in this binary (registered: {})",
+                names_or_none()
+            )
+        })?;
+        factory(params).map_err(|e| format!("rule '{self}': {e}"))
+    }
+}
+
+/// The registered rules' names for messages, or "none".
+fn names_or_none() -> String {
+    let names = crate::rule_registry::registered_names();
+    if names.is_empty() {
+        "none; a binary registers its own rules, see bc3_bench::Cli::with_rule".into()
+    } else {
+        names.join(", ")
     }
 }
 
@@ -160,18 +195,39 @@ impl Aggregate for AggregateRule {
                 let vb = b.aggregate(q, ctx);
                 va * (1.0 - lambda) + vb * *lambda
             }
+            // Configs are validated before an agent is built, so the rule exists here; the
+            // agent builder resolves a top-level registered rule once (see `resolve`).
+            Self::Registered { .. } => match self.registered() {
+                Ok(rule) => rule.aggregate(q, ctx),
+                Err(e) => panic!("{e}"),
+            },
         }
     }
 
     fn name(&self) -> String {
-        self.to_string()
+        match self {
+            Self::Registered { .. } => self.registered().map_or_else(|_| self.to_string(), |r| r.name()),
+            _ => self.to_string(),
+        }
     }
 
     fn members_read(&self, k: usize) -> usize {
         match self {
             Self::First => 1.min(k),
             Self::Lerp(a, b, _) => a.members_read(k).max(b.members_read(k)),
+            Self::Registered { .. } => self.registered().map_or(k, |r| r.members_read(k)),
             _ => k,
+        }
+    }
+}
+
+impl AggregateRule {
+    /// The rule as the agent runs it: a built-in rule itself, a registered one built once by
+    /// its factory. `Err` names the rule and what is wrong.
+    pub fn resolve(&self) -> Result<Box<dyn Aggregate>, String> {
+        match self {
+            Self::Registered { .. } => self.registered(),
+            _ => Ok(Box::new(self.clone())),
         }
     }
 }
@@ -187,6 +243,11 @@ impl fmt::Display for AggregateRule {
             Self::TrimmedMean { drop_low, drop_high } => write!(f, "trimmed-mean({drop_low},{drop_high})"),
             Self::MeanMinusStd { beta } => write!(f, "mean-std({beta})"),
             Self::Lerp(a, b, l) => write!(f, "lerp({a},{b},{l})"),
+            Self::Registered { name, params } if params.is_empty() => write!(f, "{name}"),
+            Self::Registered { name, params } => {
+                let params: Vec<String> = params.iter().map(f64::to_string).collect();
+                write!(f, "{name}({})", params.join(","))
+            }
         }
     }
 }
@@ -268,7 +329,19 @@ impl FromStr for AggregateRule {
                 Self::Lerp(Box::new(a[0].parse()?), Box::new(a[1].parse()?), lambda)
             }
             ("min" | "mean" | "max" | "first", Some(_)) => return Err(err(format!("'{head}' takes no arguments"))),
-            _ => return Err(err(format!("unknown rule '{head}'"))),
+            _ if crate::rule_registry::registered_rule(&head).is_some() => Self::Registered {
+                params: match &args {
+                    Some(a) => a.iter().map(|v| real(v)).collect::<Result<_, _>>()?,
+                    None => Vec::new(),
+                },
+                name: head.clone(),
+            },
+            _ => {
+                return Err(err(format!(
+                    "unknown rule '{head}' (registered in this binary: {})",
+                    names_or_none()
+                )));
+            }
         };
         if let Self::SubsetMin { m: 0 } = rule {
             return Err(err("redq needs M >= 1".into()));

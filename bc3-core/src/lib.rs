@@ -18,6 +18,7 @@
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 //! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
+//! - [`rule_registry`]: aggregation rules registered by name, for configs to name them.
 
 /// The burn version bc3 is built on, re-exported so users implement [`Aggregate`] against it.
 pub use burn;
@@ -40,6 +41,7 @@ pub mod phase;
 pub mod polyak;
 pub mod product_flops;
 pub mod replay;
+pub mod rule_registry;
 pub mod seeding;
 pub mod stats;
 pub mod take_weights;

@@ -11,3 +11,4 @@ mod preemption;
 mod replay_cli;
 mod slurm;
 mod train_cli;
+mod user_rule;
