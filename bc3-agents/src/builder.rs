@@ -1,7 +1,7 @@
 //! Builds any configured agent; a user's own [`Aggregate`] replaces a rule here, without
 //! touching the trainer.
 
-use bc3_core::{Aggregate, BoxSpace};
+use bc3_core::{Aggregate, AggregateRule, BoxSpace};
 use burn::tensor::Device;
 
 use crate::actor_critic::{ActorCritic, Family};
@@ -69,20 +69,12 @@ impl AgentBuilder {
         }
         // The config's rules, a registered one built once by its factory (a rule set on the
         // builder replaces the config's).
-        let target = match target_rule {
-            Some(rule) => rule,
-            None => c
-                .target_rule
-                .resolve()
-                .map_err(|e| err(format!("agent.target_rule: {e}")))?,
+        let rule = |given: Option<Box<dyn Aggregate>>, configured: &AggregateRule, key: &str| match given {
+            Some(rule) => Ok(rule),
+            None => configured.resolve().map_err(|e| err(format!("agent.{key}: {e}"))),
         };
-        let actor = match actor_rule {
-            Some(rule) => rule,
-            None => c
-                .actor_rule
-                .resolve()
-                .map_err(|e| err(format!("agent.actor_rule: {e}")))?,
-        };
+        let target = rule(target_rule, &c.target_rule, "target_rule")?;
+        let actor = rule(actor_rule, &c.actor_rule, "actor_rule")?;
         let kind = c.actor;
         Ok(match kind {
             ActorKind::Stochastic => self.into_agent::<Stochastic>(obs_dim, action_space, seed, device, target, actor),

@@ -28,6 +28,17 @@ fn user_rule() -> Command {
     c
 }
 
+/// `binary train --resume run --steps 800`.
+fn resume(mut binary: Command, run: &std::path::Path) -> std::process::Output {
+    binary
+        .arg("train")
+        .arg("--resume")
+        .arg(run)
+        .args(["--steps", "800", "--quiet"])
+        .output()
+        .unwrap()
+}
+
 /// The quick BC3 preset cut to a few hundred updates, with `rule` as its target rule.
 const SHORT: [&str; 10] = [
     "--steps",
@@ -72,16 +83,7 @@ fn a_registered_rule_trains_from_set_and_sweep_and_its_name_is_kept_and_checked(
     );
 
     // The stock binary does not know the rule: its refusal names it and the way to add one.
-    let refused = failed(
-        &bc3_bench()
-            .arg("train")
-            .arg("--resume")
-            .arg(&run)
-            .arg("--steps")
-            .arg("800")
-            .output()
-            .unwrap(),
-    );
+    let refused = failed(&resume(bc3_bench(), &run));
     assert!(
         refused.contains("unknown rule 'quantile'") && refused.contains("with_rule"),
         "{refused}"
@@ -90,28 +92,16 @@ fn a_registered_rule_trains_from_set_and_sweep_and_its_name_is_kept_and_checked(
     // Another rule under the run's config: the resume is refused with both names.
     let edited = written.replace("target_rule = \"quantile(0.25)\"", "target_rule = \"quantile(0.75)\"");
     std::fs::write(run.join("config.toml"), edited).unwrap();
-    let refused = failed(
-        &user_rule()
-            .arg("train")
-            .arg("--resume")
-            .arg(&run)
-            .arg("--steps")
-            .arg("800")
-            .output()
-            .unwrap(),
-    );
+    let refused = failed(&resume(user_rule(), &run));
     assert!(
         refused.contains("quantile(0.25)") && refused.contains("quantile(0.75)"),
         "{refused}"
     );
     std::fs::write(run.join("config.toml"), &written).unwrap();
-    ok(&user_rule()
-        .arg("train")
-        .arg("--resume")
-        .arg(&run)
-        .args(["--steps", "800", "--quiet"])
-        .output()
-        .unwrap());
+    // The rule it was written with: the resume goes on to step 800.
+    ok(&resume(user_rule(), &run));
+    let eval = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    assert!(eval.lines().any(|l| l.starts_with("700,")), "{eval}");
 
     // The factory's own check.
     let refused = failed(
