@@ -143,7 +143,7 @@ impl<F: Family> Agent for ActorCritic<F> {
         Ok(())
     }
 
-    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> crate::bias::CriticEstimates {
+    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> crate::agent::CriticEstimates {
         let inner = self.shared.device.clone().inner();
         self.shared.critics.estimate(obs, actions, n, &inner)
     }

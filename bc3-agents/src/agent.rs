@@ -1,6 +1,7 @@
 //! The small interface the trainer drives: act, update, and what an update reports.
 
 use bc3_core::ReplayBuffer;
+use bc3_core::stats::std;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -147,7 +148,7 @@ pub trait Agent {
     /// The critics' Q(s, a) for `obs` `[n, obs_dim]` and `actions` `[n, act_dim]`: aggregated
     /// by the target rule (what the Bellman target believes) `[n]`, and every member's `[K, n]`.
     /// Touches no training stream (the bias experiment must not change the run).
-    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> crate::bias::CriticEstimates;
+    fn critic_estimates(&self, obs: &[f32], actions: &[f32], n: usize) -> CriticEstimates;
 
     /// A frozen copy of the policy whose Q-function the critics learn (sampled for the
     /// stochastic family, noise-free for the deterministic one), for batched rollouts.
@@ -190,4 +191,59 @@ pub trait BatchPolicy: Send {
     fn act(&mut self, obs: &[f32], n: usize, noise: &[f32]) -> (Vec<f32>, Vec<f64>);
     /// An independent copy for another worker.
     fn boxed_clone(&self) -> Box<dyn BatchPolicy>;
+}
+
+/// The critics' values at n state-action pairs: what the agent believes (its target rule) and
+/// what each member says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CriticEstimates {
+    /// The target rule's aggregate: `[n]`.
+    pub own: Vec<f64>,
+    /// Every member's Q, member-major: `[K, n]`.
+    pub members: Vec<f64>,
+}
+
+impl CriticEstimates {
+    /// One critic's values (K = 1: own = the member).
+    pub fn single(values: Vec<f64>) -> Self {
+        Self {
+            own: values.clone(),
+            members: values,
+        }
+    }
+
+    /// Pairs n.
+    pub fn len(&self) -> usize {
+        self.own.len()
+    }
+
+    /// Whether there are no pairs.
+    pub fn is_empty(&self) -> bool {
+        self.own.is_empty()
+    }
+
+    /// Members K.
+    pub fn k(&self) -> usize {
+        self.members.len() / self.own.len().max(1)
+    }
+
+    /// Pair j's K member values.
+    fn column(&self, j: usize) -> impl Iterator<Item = f64> + '_ {
+        let n = self.len();
+        (0..self.k()).map(move |k| self.members[k * n + j])
+    }
+
+    /// The plain mean over members at every pair: `[n]`.
+    pub fn member_mean(&self) -> Vec<f64> {
+        (0..self.len())
+            .map(|j| self.column(j).sum::<f64>() / self.k().max(1) as f64)
+            .collect()
+    }
+
+    /// The std (ddof 0) over members at every pair: `[n]`.
+    pub fn member_std(&self) -> Vec<f64> {
+        (0..self.len())
+            .map(|j| std(&self.column(j).collect::<Vec<f64>>()))
+            .collect()
+    }
 }

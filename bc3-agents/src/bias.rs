@@ -21,6 +21,8 @@ use std::time::Instant;
 use bc3_core::seeding::{self, Stream};
 use bc3_core::stats::{mean, std};
 use bc3_core::{Env, EnvError, ReplayBuffer};
+
+use crate::agent::CriticEstimates;
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -140,61 +142,6 @@ pub struct BiasReport {
 /// Missing columns of rows written by an older bc3 read as NaN ("not measured").
 fn nan() -> f64 {
     f64::NAN
-}
-
-/// The critics' values at n state-action pairs: what the agent believes (its target rule) and
-/// what each member says.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CriticEstimates {
-    /// The target rule's aggregate: `[n]`.
-    pub own: Vec<f64>,
-    /// Every member's Q, member-major: `[K, n]`.
-    pub members: Vec<f64>,
-}
-
-impl CriticEstimates {
-    /// One critic's values (K = 1: own = the member).
-    pub fn single(values: Vec<f64>) -> Self {
-        Self {
-            own: values.clone(),
-            members: values,
-        }
-    }
-
-    /// Pairs n.
-    pub fn len(&self) -> usize {
-        self.own.len()
-    }
-
-    /// Whether there are no pairs.
-    pub fn is_empty(&self) -> bool {
-        self.own.is_empty()
-    }
-
-    /// Members K.
-    pub fn k(&self) -> usize {
-        self.members.len() / self.own.len().max(1)
-    }
-
-    /// Pair j's K member values.
-    fn column(&self, j: usize) -> impl Iterator<Item = f64> + '_ {
-        let n = self.len();
-        (0..self.k()).map(move |k| self.members[k * n + j])
-    }
-
-    /// The plain mean over members at every pair: `[n]`.
-    pub fn member_mean(&self) -> Vec<f64> {
-        (0..self.len())
-            .map(|j| self.column(j).sum::<f64>() / self.k().max(1) as f64)
-            .collect()
-    }
-
-    /// The std (ddof 0) over members at every pair: `[n]`.
-    pub fn member_std(&self) -> Vec<f64> {
-        (0..self.len())
-            .map(|j| std(&self.column(j).collect::<Vec<f64>>()))
-            .collect()
-    }
 }
 
 /// Why a measurement could not be made.

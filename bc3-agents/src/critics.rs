@@ -12,8 +12,8 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 
+use crate::agent::CriticEstimates;
 use crate::agent::{Alpha, rows, to_f64};
-use crate::bias::CriticEstimates;
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{ActorBatch, AgentConfig};
 

@@ -5,7 +5,8 @@
 //! - [`config`]: every configuration ([`AgentConfig`] presets, [`TrainerConfig`], [`BiasConfig`], [`RunConfig`]);
 //! - [`provenance`]: what produced an artefact ([`Provenance`]: build, kernel code path, CPU);
 //! - [`checkpoint`]: the typed state of a run on disk;
-//! - [`agent`]: the [`Agent`] interface the trainer drives, and [`BatchPolicy`];
+//! - [`agent`]: the [`Agent`] interface the trainer drives, [`BatchPolicy`] and what the critics
+//!   answer ([`CriticEstimates`]); `noise`: Gaussian noise from a run's streams;
 //! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]);
 //!   [`actor_critic`]: the one [`Agent`] impl, [`ActorCritic`], over a [`Family`]; [`stochastic`]: SAC and BC3
 //!   ([`StochasticActorCritic`]); [`deterministic`]: TD3 and DDPG ([`DeterministicActorCritic`]);
@@ -32,8 +33,8 @@ pub mod theory;
 pub mod trainer;
 
 pub use actor_critic::{ActorCritic, Family, Shared, TrainedActor};
-pub use agent::{Agent, Alpha, BatchPolicy, PendingMetrics, UpdateMetrics};
-pub use bias::{BiasError, BiasReport, BiasTask, CriticEstimates, PairValue, measure_agent_bias, measure_bias};
+pub use agent::{Agent, Alpha, BatchPolicy, CriticEstimates, PendingMetrics, UpdateMetrics};
+pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::SinkMarks;
 pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState};

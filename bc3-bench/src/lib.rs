@@ -10,6 +10,8 @@ mod bench_train;
 mod bench_update;
 mod bias_cmd;
 mod build_info;
+#[cfg(test)]
+mod committed_csv;
 mod demo;
 mod eval;
 mod export;

@@ -26,6 +26,8 @@
 //! assert_eq!(v.into_data().try_to_vec::<f32>().unwrap(), vec![1.5, 3.5]);
 //! ```
 
+pub mod registry;
+
 use std::fmt;
 use std::str::FromStr;
 
@@ -98,7 +100,7 @@ pub enum AggregateRule {
     },
     /// `(1 - lambda) * a + lambda * b`.
     Lerp(Box<AggregateRule>, Box<AggregateRule>, f64),
-    /// A rule registered by name in this process ([`crate::rule_registry`]), with the numeric
+    /// A rule registered by name in this process ([`registry`]), with the numeric
     /// parameters its name was given.
     Registered {
         /// The registered name.
@@ -147,7 +149,7 @@ impl AggregateRule {
         let Self::Registered { name, params } = self else {
             return Err(format!("{self} is a built-in rule"));
         };
-        let factory = crate::rule_registry::registered_rule(name).ok_or_else(|| {
+        let factory = registry::registered_rule(name).ok_or_else(|| {
             format!(
                 "rule '{name}' is not registered in this binary (registered: {})",
                 names_or_none()
@@ -159,7 +161,7 @@ impl AggregateRule {
 
 /// The registered rules' names for messages, or "none".
 fn names_or_none() -> String {
-    let names = crate::rule_registry::registered_names();
+    let names = registry::registered_names();
     if names.is_empty() {
         "none; a binary registers its own rules, see bc3_bench::Cli::with_rule".into()
     } else {
@@ -329,7 +331,7 @@ impl FromStr for AggregateRule {
                 Self::Lerp(Box::new(a[0].parse()?), Box::new(a[1].parse()?), lambda)
             }
             ("min" | "mean" | "max" | "first", Some(_)) => return Err(err(format!("'{head}' takes no arguments"))),
-            _ if crate::rule_registry::registered_rule(&head).is_some() => Self::Registered {
+            _ if registry::registered_rule(&head).is_some() => Self::Registered {
                 params: match &args {
                     Some(a) => a.iter().map(|v| real(v)).collect::<Result<_, _>>()?,
                     None => Vec::new(),

@@ -18,7 +18,8 @@
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
 //! - [`seeding`]: every random stream of a run from `(run seed, purpose, index)`.
-//! - [`rule_registry`]: aggregation rules registered by name, for configs to name them.
+//! - [`rule_registry`] (`aggregate::registry`): aggregation rules registered by name, for configs
+//!   to name them.
 
 /// The burn version bc3 is built on, re-exported so users implement [`Aggregate`] against it.
 pub use burn;
@@ -41,7 +42,6 @@ pub mod phase;
 pub mod polyak;
 pub mod product_flops;
 pub mod replay;
-pub mod rule_registry;
 pub mod seeding;
 pub mod stats;
 pub mod take_weights;
@@ -49,6 +49,7 @@ pub mod wrapper;
 
 pub use activation::Activation;
 pub use actor::{DeterministicActor, PolicySample, PolicyShape, SquashedGaussianActor};
+pub use aggregate::registry as rule_registry;
 pub use aggregate::{Aggregate, AggregateCtx, AggregateRule};
 pub use atomic_write::{WriteError, write_atomic, write_atomic_with};
 pub use device::{cpu_devices, device_by_name};

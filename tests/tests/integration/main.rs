@@ -13,6 +13,7 @@ mod determinism;
 mod feature_sets;
 mod float64_replay;
 mod gymnasium_parity;
+mod house;
 mod input_fuzz;
 mod learning;
 mod reset_noise;

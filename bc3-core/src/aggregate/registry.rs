@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, OnceLock, RwLock};
 
-use crate::aggregate::Aggregate;
+use super::Aggregate;
 
 /// Builds a registered rule from the parameters its name was given (`median(2)` gives `[2.0]`);
 /// `Err` says what is wrong with them.

@@ -1,0 +1,76 @@
+//! Every CSV committed under `results/` has the columns bc3 writes today (a test only).
+
+use std::fs;
+use std::path::Path;
+
+use bc3_agents::{BiasReport, PairValue};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::run_dir::RunDir;
+use crate::sinks::files::{EpisodeRow, EvalRow};
+
+/// The header bc3 writes today for rows of type `T`, from the first row of `path` read and
+/// written back (columns the type lacks are dropped, columns the file lacks come back).
+fn current_header<T: DeserializeOwned + Serialize>(path: &Path) -> std::result::Result<String, String> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| e.to_string())?;
+    let row: T = match reader.deserialize().next() {
+        Some(row) => row.map_err(|e| format!("its first row does not parse: {e}"))?,
+        None => return Err("no rows".into()),
+    };
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.serialize(row).map_err(|e| e.to_string())?;
+    let text = String::from_utf8(w.into_inner().map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    Ok(text.lines().next().unwrap_or_default().to_owned())
+}
+
+/// Every CSV under `results/` has the columns bc3 writes today, so that no column name
+/// means two things across the committed files (`true_value_sem` did: the SEM over M x R
+/// returns, later over M pairs). A file of an older schema is brought to the current one
+/// by `scripts/rewrite_bias_csv.py` (which `scripts/collect_results.sh` runs).
+#[test]
+fn every_committed_csv_has_the_current_columns() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../results");
+    let mut stack = vec![results.clone()];
+    let (mut checked, mut wrong) = (0, Vec::new());
+    while let Some(dir) = stack.pop() {
+        for entry in fs::read_dir(&dir).expect("results/ is readable") {
+            let path = entry.expect("entry").path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+                continue;
+            };
+            if !name.ends_with(".csv") {
+                continue;
+            }
+            let want = match name {
+                RunDir::EVAL => current_header::<EvalRow>(&path),
+                RunDir::EPISODES => current_header::<EpisodeRow>(&path),
+                RunDir::BIAS => current_header::<BiasReport>(&path),
+                RunDir::BIAS_PAIRS => current_header::<PairValue>(&path),
+                "curves.csv" => Ok(crate::theory_cmd::CURVES_COLUMNS.join(",")),
+                other => Err(format!("{other} is no known bc3 file: add its row type to this test")),
+            };
+            let text = fs::read_to_string(&path).expect("readable");
+            let have = text.lines().next().unwrap_or_default();
+            match want {
+                Ok(want) if want == have => checked += 1,
+                Ok(want) => wrong.push(format!(
+                    "{}:\n  has     {have}\n  current {want}",
+                    path.strip_prefix(&results).unwrap_or(&path).display()
+                )),
+                Err(e) => wrong.push(format!("{}: {e}", path.display())),
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "{} committed CSVs have other columns than bc3 writes (run scripts/rewrite_bias_csv.py results):\n{}",
+        wrong.len(),
+        wrong.join("\n")
+    );
+    assert!(checked >= 100, "only {checked} CSVs found under {}", results.display());
+}
