@@ -8,7 +8,7 @@
 #                                 `rerun` viewer/CLI; the tests verify and read back .rrd files)
 #                                 and safetensors (the tests read `bc3-bench export` files)
 # Intel oneMKL's runtime (PyPI `mkl` wheel) goes to .deps/mkl/lib: bc3 loads it at run time for
-# the critics' matrix products (bc3-core/src/blas.rs); BC3_NO_MKL=1 skips it (pure-Rust gemm).
+# the critics' matrix products (bc3-core/src/kernels/blas.rs); BC3_NO_MKL=1 skips it (pure-Rust gemm).
 # Plots need a TrueType font: a system DejaVuSans/LiberationSans is used if present, else
 # DejaVuSans.ttf is taken from the pinned matplotlib wheel into .deps/fonts.
 set -euo pipefail

@@ -240,7 +240,7 @@ pub struct Checkpoint {
     /// a resume cuts the files back to these lengths before appending.
     pub outputs: SinkMarks,
     /// The matrix-product kernel the run used when this was written (`MKL`, `gemm crate`;
-    /// [`bc3_core::blas::kernel`]): a run resumed under another one is not bit-identical to
+    /// [`bc3_core::kernels::blas::kernel`]): a run resumed under another one is not bit-identical to
     /// one that never stopped. `None` in checkpoints written before bc3 recorded it.
     #[serde(default)]
     pub kernel: Option<String>,

@@ -45,14 +45,14 @@ pub struct Provenance {
     pub build_commit: String,
     /// The build's cargo features ([`BuildInfo::features`]).
     pub build_features: Vec<String>,
-    /// The kernel (`MKL`, `gemm crate`; [`bc3_core::blas::kernel`]).
+    /// The kernel (`MKL`, `gemm crate`; [`bc3_core::kernels::blas::kernel`]).
     pub kernel: String,
     /// The kernel's code path as it reports it (`gemm AVX-512`, `MKL AVX-512`;
-    /// [`bc3_core::blas::code_path`]).
+    /// [`bc3_core::kernels::blas::code_path`]).
     pub kernel_code_path: String,
-    /// The kernel's library by name and version, never by path ([`bc3_core::blas::library`]).
+    /// The kernel's library by name and version, never by path ([`bc3_core::kernels::blas::library`]).
     pub kernel_library: String,
-    /// The CPU model from CPUID ([`bc3_core::blas::cpu_model`]).
+    /// The CPU model from CPUID ([`bc3_core::kernels::blas::cpu_model`]).
     pub cpu: String,
 }
 
@@ -63,10 +63,10 @@ impl Provenance {
             bc3_version: env!("CARGO_PKG_VERSION").to_owned(),
             build_commit: build.commit.clone(),
             build_features: build.features.clone(),
-            kernel: bc3_core::blas::kernel().to_owned(),
-            kernel_code_path: bc3_core::blas::code_path(),
-            kernel_library: bc3_core::blas::library(),
-            cpu: bc3_core::blas::cpu_model(),
+            kernel: bc3_core::kernels::blas::kernel().to_owned(),
+            kernel_code_path: bc3_core::kernels::blas::code_path(),
+            kernel_library: bc3_core::kernels::blas::library(),
+            cpu: bc3_core::kernels::blas::cpu_model(),
         }
     }
 

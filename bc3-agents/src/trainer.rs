@@ -284,7 +284,7 @@ impl<'a> Trainer<'a> {
             },
             buffer: self.buffer.clone(),
             outputs: Default::default(),
-            kernel: Some(bc3_core::blas::kernel().to_owned()),
+            kernel: Some(bc3_core::kernels::blas::kernel().to_owned()),
             provenance: Some(Provenance::current(&self.build)),
         }
     }

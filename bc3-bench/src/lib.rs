@@ -4,27 +4,16 @@
 //! ([`Cli::with_rule`]).
 
 mod allocator;
-mod bench_ensemble;
-mod bench_env;
-mod bench_train;
-mod bench_update;
-mod bias_cmd;
+mod bench;
 mod build_info;
-#[cfg(test)]
-mod committed_csv;
-mod demo;
-mod eval;
-mod export;
-mod plot;
-mod replay;
-mod report;
-mod results;
+mod commands;
+mod experiments;
 mod run_dir;
 mod run_lock;
 mod sinks;
-mod sweep;
-mod theory_cmd;
-mod train;
+
+use commands::{bias as bias_cmd, demo, eval, export, replay, sweep, train};
+use experiments::{plot, report, theory as theory_cmd};
 
 use std::path::PathBuf;
 
@@ -155,19 +144,19 @@ enum Command {
 enum BenchCommand {
     /// Env steps/s per task with random actions, single thread, against the bare `mj_step`
     /// cost and (if a Python with Gymnasium is given) Gymnasium itself.
-    Env(bench_env::BenchEnvArgs),
+    Env(bench::env::BenchEnvArgs),
     /// Forward + backward of the critic ensemble, stacked vs K separate MLPs.
-    Ensemble(bench_ensemble::BenchEnsembleArgs),
+    Ensemble(bench::ensemble::BenchEnsembleArgs),
     /// One full SAC / BC3 gradient update, with 1 and 2 threads.
-    Update(bench_update::BenchUpdateArgs),
+    Update(bench::update::BenchUpdateArgs),
     /// Learning-phase env steps/s of real `train` runs (SAC, BC3, TD3, DDPG presets) with the
     /// per-phase breakdown and the evaluation protocol's cost, at 1 and 2 threads.
-    Train(bench_train::BenchTrainArgs),
+    Train(bench::train::BenchTrainArgs),
 }
 
 fn run(cli: CommandLine) -> Result<()> {
     // A misspelt kernel request is refused before any work (elsewhere it would count as unset).
-    bc3_core::blas::requested()?;
+    bc3_core::kernels::blas::requested()?;
     match cli.command {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
@@ -187,16 +176,16 @@ fn run(cli: CommandLine) -> Result<()> {
         } => replay::run(&env, &state, &actions, &out, dtype),
         Command::Bench {
             what: BenchCommand::Env(args),
-        } => bench_env::run(&args),
+        } => bench::env::run(&args),
         Command::Bench {
             what: BenchCommand::Ensemble(args),
-        } => bench_ensemble::run(&args),
+        } => bench::ensemble::run(&args),
         Command::Bench {
             what: BenchCommand::Update(args),
-        } => bench_update::run(&args),
+        } => bench::update::run(&args),
         Command::Bench {
             what: BenchCommand::Train(args),
-        } => bench_train::run(&args),
+        } => bench::train::run(&args),
     }
 }
 

@@ -99,7 +99,7 @@ fn cuda_device(name: &str, _index: Option<usize>) -> Result<Device, UnknownDevic
 
 /// Whether `device` computes on the host (Flex, NdArray): the CPU-only fast paths apply there.
 pub fn is_cpu(device: &Device) -> bool {
-    crate::ensemble_op::has_fused_affine(device)
+    crate::kernels::ensemble_op::has_fused_affine(device)
 }
 
 /// The CPU backends this build carries, comma-separated: the benchmarks' default `--device`.

@@ -6,7 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
 use crate::activation::Activation;
-use crate::ensemble_op::{ensemble_affine_cat_then, ensemble_affine_then};
+use crate::kernels::ensemble_op::{ensemble_affine_cat_then, ensemble_affine_then};
 use crate::take_weights::TakeWeights;
 
 /// K independent affine maps in one module: `y[k] = x[k] @ weight[k] + bias[k]`.

@@ -6,12 +6,11 @@
 //! - [`actor`]: [`SquashedGaussianActor`] (SAC/BC3) and [`DeterministicActor`] (TD3/DDPG).
 //! - [`aggregate`]: the [`Aggregate`] trait and the built-in rules ([`AggregateRule`]).
 //! - [`replay`]: the [`ReplayBuffer`] with bagged sampling ([`BaggingMode`]).
-//! - [`ensemble_op`]: the ensemble's affine layer as one fused backend operation.
-//! - [`blas`]: which matrix-product library the fused layers use (MKL when present).
-//! - [`fused_adam`]: Adam as one in-place pass per tensor ([`FusedAdam`]), subnormals flushed.
+//! - [`kernels`]: how the products and Adam compute (the fused ensemble layer, MKL or the gemm
+//!   crate, the in-place Adam pass [`FusedAdam`], FLOP counting): nothing a rule or agent author
+//!   needs to touch.
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
-//! - [`product_flops`]: the FLOPs of the fused kernel's products, counted per thread.
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report;
 //!   [`bootstrap`]: IQM, stratified bootstrap intervals, probability of improvement, profiles.
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
@@ -28,19 +27,15 @@ pub mod activation;
 pub mod actor;
 pub mod aggregate;
 pub mod atomic_write;
-pub mod blas;
 pub mod bootstrap;
 pub mod device;
 pub mod ensemble;
-pub mod ensemble_op;
 pub mod env;
-mod flex_storage;
-pub mod fused_adam;
+pub mod kernels;
 pub mod mlp;
 pub mod named_tensors;
 pub mod phase;
 pub mod polyak;
-pub mod product_flops;
 pub mod replay;
 pub mod seeding;
 pub mod stats;
@@ -55,7 +50,7 @@ pub use atomic_write::{WriteError, write_atomic, write_atomic_with};
 pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
-pub use fused_adam::FusedAdam;
+pub use kernels::fused_adam::FusedAdam;
 pub use named_tensors::{NamedTensor, named_tensors};
 pub use polyak::soft_update;
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};

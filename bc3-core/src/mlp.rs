@@ -7,7 +7,7 @@ use rand::Rng;
 
 use crate::activation::Activation;
 use crate::ensemble::uniform_init;
-use crate::ensemble_op::{ensemble_affine_then, has_fused_affine};
+use crate::kernels::ensemble_op::{ensemble_affine_then, has_fused_affine};
 use crate::take_weights::TakeWeights;
 
 /// `Linear -> act -> ... -> Linear`, torch-`nn.Linear`-like init (U(+-1/sqrt(in))).

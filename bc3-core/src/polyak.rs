@@ -5,7 +5,7 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
-use crate::flex_storage::FlexF32;
+use crate::kernels::flex_storage::FlexF32;
 
 /// Elements below which a tensor is blended on the calling thread.
 const PARALLEL_MIN: usize = 1 << 15;

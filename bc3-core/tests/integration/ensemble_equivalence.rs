@@ -277,8 +277,8 @@ fn input_gradients_match_separate_mlps() {
 /// transposed views), against burn's own matmul + add.
 #[test]
 fn fused_affine_matches_matmul_plus_bias_on_strided_operands() {
-    bc3_core::blas::with_mkl(|| fused_affine_case(" (MKL where loaded)"));
-    bc3_core::blas::without_mkl(|| fused_affine_case(" (gemm crate)"));
+    bc3_core::kernels::blas::with_mkl(|| fused_affine_case(" (MKL where loaded)"));
+    bc3_core::kernels::blas::without_mkl(|| fused_affine_case(" (gemm crate)"));
 }
 
 fn fused_affine_case(kernel: &str) {
@@ -287,7 +287,7 @@ fn fused_affine_case(kernel: &str) {
         let x = random([K, 7, N], &device).swap_dims(1, 2); // [K, N, 7], strided
         let w = random([K, 5, 7], &device).swap_dims(1, 2).require_grad(); // [K, 7, 5], strided
         let b = random([K, 1, 5], &device).require_grad();
-        let got = bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone());
+        let got = bc3_core::kernels::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone());
         let want = x.clone().matmul(w.clone()) + b.clone();
         assert_close(&vec3(got.clone()), &vec3(want.clone()), &format!("{name} forward"));
         let coef = random([K, N, 5], &device);
@@ -376,13 +376,19 @@ fn threaded_case(gemm: bool) {
         let mut by_threads = Vec::new();
         for threads in [1, 2, 3] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-            let product = || vec3(bc3_core::ensemble_op::ensemble_affine(x.clone(), w.clone(), b.clone()));
+            let product = || {
+                vec3(bc3_core::kernels::ensemble_op::ensemble_affine(
+                    x.clone(),
+                    w.clone(),
+                    b.clone(),
+                ))
+            };
             let run = || {
                 pool.install(|| {
                     if gemm {
-                        bc3_core::blas::without_mkl(product)
+                        bc3_core::kernels::blas::without_mkl(product)
                     } else {
-                        bc3_core::blas::with_mkl(product)
+                        bc3_core::kernels::blas::with_mkl(product)
                     }
                 })
             };
@@ -414,9 +420,9 @@ fn fused_relu_layer_is_bit_identical_to_the_separate_relu() {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
                 if gemm {
-                    bc3_core::blas::without_mkl(|| fused_relu_case(threads, " (gemm crate)"));
+                    bc3_core::kernels::blas::without_mkl(|| fused_relu_case(threads, " (gemm crate)"));
                 } else {
-                    bc3_core::blas::with_mkl(|| fused_relu_case(threads, " (MKL where loaded)"));
+                    bc3_core::kernels::blas::with_mkl(|| fused_relu_case(threads, " (MKL where loaded)"));
                 }
             });
         }
@@ -428,7 +434,7 @@ fn bits3(t: Tensor<3>) -> Vec<u32> {
 }
 
 fn fused_relu_case(threads: usize, kernel: &str) {
-    use bc3_core::ensemble_op::{ensemble_affine, ensemble_affine_relu};
+    use bc3_core::kernels::ensemble_op::{ensemble_affine, ensemble_affine_relu};
     let (k, n, d_in, d_hid) = (3, 300, 40, 64);
     for (name, device) in cpu_devices() {
         for shared in [false, true] {

@@ -9,7 +9,7 @@
 use bc3_core::Activation;
 use bc3_core::burn::tensor::{Device, Distribution, Tensor};
 use bc3_core::cpu_devices;
-use bc3_core::ensemble_op::{ensemble_affine_cat_then, ensemble_affine_then};
+use bc3_core::kernels::ensemble_op::{ensemble_affine_cat_then, ensemble_affine_then};
 
 use crate::thread_invariance::{PRESETS, TASKS};
 
@@ -143,11 +143,14 @@ fn the_first_layer_on_two_blocks_gives_the_bits_of_the_joined_input() {
             for threads in [1, 2, 3] {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
                 let kernel = format!(" (gemm crate, {threads} threads)");
-                failures
-                    .extend(pool.install(|| bc3_core::blas::without_mkl(|| check(&device, backend, &kernel, true))));
+                failures.extend(
+                    pool.install(|| bc3_core::kernels::blas::without_mkl(|| check(&device, backend, &kernel, true))),
+                );
             }
-            if bc3_core::blas::mkl().is_some() {
-                failures.extend(bc3_core::blas::with_mkl(|| check(&device, backend, " (MKL)", false)));
+            if bc3_core::kernels::blas::mkl().is_some() {
+                failures.extend(bc3_core::kernels::blas::with_mkl(|| {
+                    check(&device, backend, " (MKL)", false)
+                }));
             }
         } else {
             failures.extend(check(&device, backend, "", false));

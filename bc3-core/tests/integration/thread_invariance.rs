@@ -9,7 +9,7 @@
 
 use bc3_core::Activation;
 use bc3_core::burn::tensor::{Distribution, Tensor};
-use bc3_core::ensemble_op::{ensemble_affine, ensemble_affine_cat_then};
+use bc3_core::kernels::ensemble_op::{ensemble_affine, ensemble_affine_cat_then};
 
 /// `(observation, action)` widths of the six paper tasks (Gymnasium v5).
 pub(crate) const TASKS: [(&str, usize, usize); 6] = [
@@ -72,7 +72,7 @@ fn actor_step_first_layer(
 /// Whether MKL loaded, so that its test runs; where it did not, the test skips with a note (and
 /// fails under `BC3_REQUIRE_MKL`, which CI sets).
 pub(crate) fn mkl_loaded_or_skip() -> bool {
-    if bc3_core::blas::mkl().is_some() {
+    if bc3_core::kernels::blas::mkl().is_some() {
         return true;
     }
     assert!(
@@ -89,9 +89,9 @@ pub(crate) fn on_pool<T: Send>(threads: usize, gemm: bool, f: impl FnOnce() -> T
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         if gemm {
-            bc3_core::blas::without_mkl(f)
+            bc3_core::kernels::blas::without_mkl(f)
         } else {
-            bc3_core::blas::with_mkl(f)
+            bc3_core::kernels::blas::with_mkl(f)
         }
     })
 }

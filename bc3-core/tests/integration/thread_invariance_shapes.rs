@@ -7,7 +7,7 @@
 //! whole member takes on one thread.
 
 use bc3_core::burn::tensor::{Distribution, Tensor};
-use bc3_core::ensemble_op::ensemble_affine;
+use bc3_core::kernels::ensemble_op::ensemble_affine;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 

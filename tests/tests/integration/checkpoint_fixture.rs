@@ -39,7 +39,7 @@
 use std::path::PathBuf;
 
 use bc3_agents::{Agent, AgentBuilder, AgentConfig, Checkpoint, Event, MemorySink, Trainer, TrainerConfig};
-use bc3_core::blas::{Kernel, with_kernel};
+use bc3_core::kernels::blas::{Kernel, with_kernel};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 
@@ -88,9 +88,9 @@ impl CodePath {
     /// path on AMD CPUs with AVX-512).
     fn runs_here(self) -> bool {
         match self {
-            CodePath::MklIntelAvx512 => bc3_core::blas::cpu_prefers_mkl(),
-            CodePath::GemmAvx2 => bc3_core::blas::gemm_code_path() == "AVX2/FMA",
-            CodePath::GemmAvx512 => bc3_core::blas::gemm_code_path() == "AVX-512",
+            CodePath::MklIntelAvx512 => bc3_core::kernels::blas::cpu_prefers_mkl(),
+            CodePath::GemmAvx2 => bc3_core::kernels::blas::gemm_code_path() == "AVX2/FMA",
+            CodePath::GemmAvx512 => bc3_core::kernels::blas::gemm_code_path() == "AVX-512",
         }
     }
 }
@@ -175,7 +175,7 @@ fn learning(sink: MemorySink) -> Vec<Event> {
 
 fn check(preset: AgentConfig, path: CodePath) {
     let kernel = path.kernel();
-    if kernel == Kernel::Mkl && bc3_core::blas::mkl().is_none() {
+    if kernel == Kernel::Mkl && bc3_core::kernels::blas::mkl().is_none() {
         assert!(
             std::env::var("BC3_REQUIRE_MKL").is_err(),
             "BC3_REQUIRE_MKL is set but MKL did not load"
@@ -420,7 +420,7 @@ fn numbers_are_compared_to_a_tolerance_and_everything_else_exactly() {
 fn the_cpu_vendor_is_read_from_cpuid() {
     #[cfg(target_arch = "x86_64")]
     {
-        let vendor = bc3_core::blas::cpu_vendor();
+        let vendor = bc3_core::kernels::blas::cpu_vendor();
         assert!(
             ["GenuineIntel", "AuthenticAMD", "HygonGenuine"].contains(&vendor.as_str()),
             "CPUID vendor {vendor:?}: the MKL fixtures' bit-exact check keys on it"

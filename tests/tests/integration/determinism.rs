@@ -77,9 +77,9 @@ fn thread_counts_give_the_same_run() {
             pool.install(|| {
                 let go = || run_with(agent.clone(), 3, (vec![128, 128], 128), 420).unwrap();
                 if gemm {
-                    bc3_core::blas::without_mkl(go)
+                    bc3_core::kernels::blas::without_mkl(go)
                 } else {
-                    bc3_core::blas::with_mkl(go)
+                    bc3_core::kernels::blas::with_mkl(go)
                 }
             })
         };

@@ -7,9 +7,10 @@
 //! this. It is also what `bench update` divides by its time to compare with the kernel ceiling.
 
 use bc3_agents::{ActorKind, AgentBuilder, AgentConfig};
-use bc3_core::blas::{self, Kernel};
 use bc3_core::burn::tensor::Device;
-use bc3_core::{AggregateRule, BaggingMode, BoxSpace, ReplayBuffer, Transition, product_flops};
+use bc3_core::kernels::blas::{self, Kernel};
+use bc3_core::kernels::product_flops;
+use bc3_core::{AggregateRule, BaggingMode, BoxSpace, ReplayBuffer, Transition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

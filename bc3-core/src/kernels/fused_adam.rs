@@ -15,7 +15,7 @@ use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRa
 use burn::tensor::{Device, Tensor};
 use rayon::prelude::*;
 
-use crate::flex_storage::FlexF32;
+use crate::kernels::flex_storage::FlexF32;
 
 #[cfg(test)]
 thread_local! {

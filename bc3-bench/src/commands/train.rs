@@ -8,7 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
-use bc3_agents::{AgentBuilder, Checkpoint, EventSink, Fanout, Provenance, RunConfig, TrainError, Trainer};
+use bc3_agents::{
+    AgentBuilder, Checkpoint, EventSink, Fanout, Provenance, RunConfig, TrainError, TrainSummary, Trainer,
+};
 use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
@@ -158,71 +160,8 @@ where
 }
 
 fn run_in_pool(args: &TrainArgs) -> Result<()> {
-    // The run directory's lock, taken before anything in it is read or written.
-    let mut lock: Option<RunLock> = None;
-    let (run_dir, mut run) = match (&args.resume, &args.config) {
-        (Some(dir), _) => {
-            if !dir.is_dir() {
-                bail!("--resume {}: no such run directory", dir.display());
-            }
-            lock = Some(RunLock::acquire(dir)?);
-            let dir = RunDir::new(dir);
-            let run = load_config(&dir.config(), &[])?;
-            (dir, run)
-        }
-        (None, Some(path)) => {
-            let mut run = load_config(path, &args.overrides)?;
-            if let Some(seed) = args.seed {
-                run.trainer.seed = seed;
-            }
-            if let Some(steps) = args.steps {
-                run.trainer.total_steps = steps;
-            }
-            // Again with --seed/--steps applied, before the run directory exists.
-            for warning in run
-                .validate()
-                .map_err(|e| anyhow::anyhow!("invalid run ({} with the command-line overrides): {e}", path.display()))?
-            {
-                eprintln!("warning: {warning}");
-            }
-            let name = args.name.clone().unwrap_or_else(|| {
-                path.file_stem()
-                    .map_or("run".into(), |s| s.to_string_lossy().into_owned())
-            });
-            let dir = args
-                .out
-                .join(name)
-                .join(format!("{}-{}-s{}", run.agent.name, run.env, run.trainer.seed));
-            if dir.exists() {
-                if !args.force {
-                    bail!(
-                        "{} already exists: pass --force to replace it, or --resume {} to continue it",
-                        dir.display(),
-                        dir.display()
-                    );
-                }
-                // Never replace a directory another process is writing.
-                let held = RunLock::acquire(&dir)?;
-                fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
-                drop(held);
-            }
-            let dir = RunDir::new(dir);
-            fs::create_dir_all(dir.checkpoints()).with_context(|| format!("creating {}", dir.path().display()))?;
-            (dir, run)
-        }
-        (None, None) => bail!("give a config file, or --resume RUN_DIR"),
-    };
-    if lock.is_none() {
-        lock = Some(RunLock::acquire(run_dir.path())?);
-        write_atomic(&run_dir.config(), toml::to_string_pretty(&run)?.as_bytes())?;
-    }
-    let _lock = lock;
-    if args.resume.is_some() && args.steps.is_some() {
-        run.trainer.total_steps = args.steps.unwrap_or(run.trainer.total_steps);
-        run.validate()
-            .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.path().display()))?;
-    }
-    if let Some(warning) = bc3_core::blas::missing_mkl_warning() {
+    let (run_dir, run, _lock) = resolve_run(args)?;
+    if let Some(warning) = bc3_core::kernels::blas::missing_mkl_warning() {
         eprintln!("warning: {warning}");
     }
     let device = device_by_name(&args.device)?;
@@ -297,7 +236,119 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
     }
     result?;
     let summary = trainer.summary();
-    let wall = started.elapsed().as_secs_f64();
+    let final_eval = write_summary(
+        &run_dir,
+        &run,
+        &summary,
+        Invocation {
+            provenance,
+            resumed_from,
+            started,
+            first_step,
+            first_update,
+        },
+    )?;
+    let final_eval = final_eval.map_or_else(|| "none (no evaluation ran)".to_owned(), |v| format!("{v:.1}"));
+    println!(
+        "{}: {} steps, final evaluation return {}; results in {}{}",
+        run.agent.name,
+        summary.steps,
+        final_eval,
+        run_dir.path().display(),
+        recorded.map_or_else(String::new, |p| format!(" (Rerun recording {p})"))
+    );
+    Ok(())
+}
+
+/// The run directory and resolved config of a `train` invocation, with the directory's lock:
+/// an existing run for `--resume` (its own `config.toml`, `--steps` applied), else a new one
+/// made from the config file and the overrides (never over an existing one without `--force`),
+/// its resolved `config.toml` written.
+fn resolve_run(args: &TrainArgs) -> Result<(RunDir, RunConfig, RunLock)> {
+    // The run directory's lock, taken before anything in it is read or written.
+    let mut lock: Option<RunLock> = None;
+    let (run_dir, mut run) = match (&args.resume, &args.config) {
+        (Some(dir), _) => {
+            if !dir.is_dir() {
+                bail!("--resume {}: no such run directory", dir.display());
+            }
+            lock = Some(RunLock::acquire(dir)?);
+            let dir = RunDir::new(dir);
+            let run = load_config(&dir.config(), &[])?;
+            (dir, run)
+        }
+        (None, Some(path)) => {
+            let mut run = load_config(path, &args.overrides)?;
+            if let Some(seed) = args.seed {
+                run.trainer.seed = seed;
+            }
+            if let Some(steps) = args.steps {
+                run.trainer.total_steps = steps;
+            }
+            // Again with --seed/--steps applied, before the run directory exists.
+            for warning in run
+                .validate()
+                .map_err(|e| anyhow::anyhow!("invalid run ({} with the command-line overrides): {e}", path.display()))?
+            {
+                eprintln!("warning: {warning}");
+            }
+            let name = args.name.clone().unwrap_or_else(|| {
+                path.file_stem()
+                    .map_or("run".into(), |s| s.to_string_lossy().into_owned())
+            });
+            let dir = args
+                .out
+                .join(name)
+                .join(format!("{}-{}-s{}", run.agent.name, run.env, run.trainer.seed));
+            if dir.exists() {
+                if !args.force {
+                    bail!(
+                        "{} already exists: pass --force to replace it, or --resume {} to continue it",
+                        dir.display(),
+                        dir.display()
+                    );
+                }
+                // Never replace a directory another process is writing.
+                let held = RunLock::acquire(&dir)?;
+                fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+                drop(held);
+            }
+            let dir = RunDir::new(dir);
+            fs::create_dir_all(dir.checkpoints()).with_context(|| format!("creating {}", dir.path().display()))?;
+            (dir, run)
+        }
+        (None, None) => bail!("give a config file, or --resume RUN_DIR"),
+    };
+    if lock.is_none() {
+        lock = Some(RunLock::acquire(run_dir.path())?);
+        write_atomic(&run_dir.config(), toml::to_string_pretty(&run)?.as_bytes())?;
+    }
+    let lock = lock.context("the run directory's lock")?;
+    if args.resume.is_some() && args.steps.is_some() {
+        run.trainer.total_steps = args.steps.unwrap_or(run.trainer.total_steps);
+        run.validate()
+            .map_err(|e| anyhow::anyhow!("invalid --steps for {}: {e}", run_dir.path().display()))?;
+    }
+    Ok((run_dir, run, lock))
+}
+
+/// What `summary.json` says about the invocation besides the run's results.
+struct Invocation {
+    /// This process's provenance.
+    provenance: Provenance,
+    /// The resumed checkpoint's provenance (`None`: the run started here).
+    resumed_from: Option<Provenance>,
+    /// When the training began (wall-clock speed).
+    started: std::time::Instant,
+    /// Env step and update count at which this invocation began.
+    first_step: u64,
+    first_update: u64,
+}
+
+/// Writes `summary.json` (results, provenance, this invocation's speed) atomically; the final
+/// evaluation's mean return, if any.
+fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: Invocation) -> Result<Option<f64>> {
+    let wall = at.started.elapsed().as_secs_f64();
     let final_eval = summary.evaluations.last().map(|e| e.1);
     let best = summary
         .evaluations
@@ -311,29 +362,20 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         "evaluations": summary.evaluations,
         // Bit-identical reruns need the same product code path (MKL and the gemm crate, and
         // their AVX2 and AVX-512 paths, round differently), so every summary says what ran.
-        "matrix_products": bc3_core::blas::describe(),
-        "provenance": provenance,
+        "matrix_products": bc3_core::kernels::blas::describe(),
+        "provenance": at.provenance,
         // Where this invocation resumed a checkpoint: what wrote it (the run's earlier part),
         // `null` for a run that ran start to end in one process.
-        "resumed_from_provenance": resumed_from,
+        "resumed_from_provenance": at.resumed_from,
         // Speed of this invocation (a resumed run counts from its resume point), evaluation included.
         "wall_seconds": wall,
-        "env_steps_per_s": (summary.steps - first_step) as f64 / wall.max(1e-9),
-        "updates_per_s": (summary.updates - first_update) as f64 / wall.max(1e-9),
+        "env_steps_per_s": (summary.steps - at.first_step) as f64 / wall.max(1e-9),
+        "updates_per_s": (summary.updates - at.first_update) as f64 / wall.max(1e-9),
         "threads": rayon::current_num_threads(),
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
     });
     write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
-    let final_eval = final_eval.map_or_else(|| "none (no evaluation ran)".to_owned(), |v| format!("{v:.1}"));
-    println!(
-        "{}: {} steps, final evaluation return {}; results in {}{}",
-        run.agent.name,
-        summary.steps,
-        final_eval,
-        run_dir.path().display(),
-        recorded.map_or_else(String::new, |p| format!(" (Rerun recording {p})"))
-    );
-    Ok(())
+    Ok(final_eval)
 }
 
 #[cfg(test)]

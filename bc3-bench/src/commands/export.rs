@@ -13,8 +13,8 @@ use bc3_envs::{EnvOptions, make};
 use clap::Args;
 use safetensors::tensor::{Dtype, TensorView};
 
+use crate::commands::train::load_config;
 use crate::run_dir::RunDir;
-use crate::train::load_config;
 use bc3_core::write_atomic;
 
 /// The metadata's `format` value; bump it when the layout changes.

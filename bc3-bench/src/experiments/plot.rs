@@ -14,7 +14,9 @@ use clap::Args;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::results::{RunResults, algo_order, env_order, find_runs, mean_ci95_over_seeds, mean_std_over_seeds};
+use crate::experiments::results::{
+    RunResults, algo_order, env_order, find_runs, mean_ci95_over_seeds, mean_std_over_seeds,
+};
 use bc3_core::write_atomic;
 
 /// Arguments of `plot`.
@@ -390,7 +392,7 @@ fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str
     let panels: Vec<Panel> = bias_groups
         .iter()
         .map(|((_, algo, env), rs)| {
-            let curve = |f: &dyn Fn(&crate::results::BiasRow) -> f64| -> Vec<(f64, f64, f64)> {
+            let curve = |f: &dyn Fn(&crate::experiments::results::BiasRow) -> f64| -> Vec<(f64, f64, f64)> {
                 let curves: Vec<Vec<(u64, f64)>> = rs
                     .iter()
                     .map(|r| r.bias.iter().map(|b| (b.step, f(b))).collect())

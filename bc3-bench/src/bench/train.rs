@@ -179,7 +179,7 @@ pub fn run(args: &BenchTrainArgs) -> Result<()> {
         args.steps,
         args.learning_starts,
         args.warmup,
-        bc3_core::blas::describe()
+        bc3_core::kernels::blas::describe()
     );
     let mut samples: Vec<Vec<Sample>> = cases.iter().map(|_| Vec::new()).collect();
     // Rounds over all cases, so that a change in machine load spreads over every case.

@@ -10,12 +10,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use bc3_agents::{AgentBuilder, AgentConfig};
-use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name, product_flops};
+use bc3_core::kernels::product_flops;
+use bc3_core::{BoxSpace, ReplayBuffer, Transition, device_by_name};
 use clap::Args;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::bench_ensemble::CeilingProduct;
+use crate::bench::ensemble::CeilingProduct;
 
 /// Arguments of `bench update`.
 #[derive(Debug, Args)]
@@ -194,13 +195,13 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
             .ok()
             .and_then(|t| t.parse().ok())
             .unwrap_or(0);
-        return crate::train::with_threads(threads, || child(args));
+        return crate::commands::train::with_threads(threads, || child(args));
     }
     println!(
         "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",
         args.iters, args.repeats
     );
-    println!("matrix products: {}", bc3_core::blas::describe());
+    println!("matrix products: {}", bc3_core::kernels::blas::describe());
     println!(
         "{:<8} {:>7} {:<12} {:<9} {:>10} {:>10} {:>10} {:>7} {:>8} {:>10} {:>7}",
         "device",

@@ -9,8 +9,8 @@ use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
+use crate::commands::train::load_config;
 use crate::run_dir::RunDir;
-use crate::train::load_config;
 use bc3_core::write_atomic;
 
 /// Arguments of `eval`.

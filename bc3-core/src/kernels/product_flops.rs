@@ -1,5 +1,5 @@
 //! How much matrix-product arithmetic the fused kernel did: a per-thread count of the FLOPs
-//! (2 x multiply-adds) of every product [`crate::ensemble_op`] runs on the Flex backend.
+//! (2 x multiply-adds) of every product [`crate::kernels::ensemble_op`] runs on the Flex backend.
 //!
 //! It is what turns a measured time into a fraction of the kernel's ceiling (`bc3-bench bench
 //! update`), and what a test compares with the closed-form cost of an update, so that a product

@@ -137,7 +137,7 @@ impl EnsembleOps for Flex {
     ) -> FloatTensor<Self> {
         let (ls, rs) = (lhs.shape(), rhs.shape());
         let shape = [ls[0].max(rs[0]), ls[1], ls[2]];
-        if crate::blas::active().is_none() && gemm_columns_match_full(shape, to - from, rs[2]) {
+        if crate::kernels::blas::active().is_none() && gemm_columns_match_full(shape, to - from, rs[2]) {
             narrow_product::<Self>(lhs, rhs, from, to)
         } else {
             columns_of_full_product::<Self>(lhs, rhs, from, to)
@@ -492,7 +492,7 @@ enum Epilogue {
 /// Rank-3 f32 batched matmul on Flex tensors of any strides, writing each output matrix once:
 /// into uninitialised memory (the kernel does not read the destination), then the bias and
 /// `epilogue` on each piece while it is in cache. The kernel is MKL's sgemm where
-/// [`crate::blas`] found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
+/// [`crate::kernels::blas`] found it, else the `gemm` crate. `None` for shapes or dtypes it does not cover.
 fn flex_batched_matmul(
     lhs: &FloatTensor<Flex>,
     rhs: &FloatTensor<Flex>,
@@ -546,13 +546,13 @@ fn flex_batched_matmul(
         bias: bias_rows.as_ref().map(|b| b.as_ptr() as usize),
         epilogue,
         // Chosen on the calling thread (where `blas::with_kernel` may be in force) for all.
-        mkl: crate::blas::active(),
+        mkl: crate::kernels::blas::active(),
     };
     // Coarse-grained threads: the batch's `batch * m` output rows are cut into one contiguous
     // range per thread of the current rayon pool, each range run as sequential products, cut
     // only at rows aligned within their member's product (see [`row_ranges`]), so that every
     // output row is computed by the same kernel path at any thread count.
-    crate::product_flops::count([batch, m, n, k]);
+    crate::kernels::product_flops::count([batch, m, n, k]);
     let ranges = thread_ranges([batch, m, n, k]);
     if ranges.len() > 1 {
         ranges.into_par_iter().for_each(|(from, to)| {
@@ -686,7 +686,7 @@ struct Operands {
     /// Applied to each piece after its product.
     epilogue: Epilogue,
     /// The kernel: MKL, or the `gemm` crate when `None`.
-    mkl: Option<&'static crate::blas::Mkl>,
+    mkl: Option<&'static crate::kernels::blas::Mkl>,
 }
 
 impl Operands {
@@ -868,7 +868,7 @@ mod tests {
         w: &[f32],
         b: &[f32],
         [batch, m, k, n]: [usize; 4],
-        mkl: Option<&'static crate::blas::Mkl>,
+        mkl: Option<&'static crate::kernels::blas::Mkl>,
         bias_first: bool,
     ) -> Vec<f32> {
         let mut out: Vec<f32> = if bias_first {
@@ -954,8 +954,8 @@ mod tests {
                 }
             }
         }
-        let kernels: Vec<(&str, Option<&'static crate::blas::Mkl>)> =
-            [("gemm crate", None), ("MKL", crate::blas::mkl())]
+        let kernels: Vec<(&str, Option<&'static crate::kernels::blas::Mkl>)> =
+            [("gemm crate", None), ("MKL", crate::kernels::blas::mkl())]
                 .into_iter()
                 .filter(|(name, mkl)| *name == "gemm crate" || mkl.is_some())
                 .collect();
@@ -996,9 +996,9 @@ mod tests {
                 for epilogue in [Epilogue::None, Epilogue::Relu] {
                     let run = || flex_batched_matmul(&xt, &wt, Some(&bt), epilogue).expect("an f32 rank-3 product");
                     let got = if mkl.is_some() {
-                        crate::blas::with_mkl(run)
+                        crate::kernels::blas::with_mkl(run)
                     } else {
-                        crate::blas::without_mkl(run)
+                        crate::kernels::blas::without_mkl(run)
                     };
                     let expected: Vec<f32> = match epilogue {
                         Epilogue::Relu => reference.iter().map(|&v| relu(v)).collect(),

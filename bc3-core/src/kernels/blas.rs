@@ -729,8 +729,8 @@ mod tests {
         // pin MKL reads the arguments as i64: the wide-argument test then computes garbage or
         // crashes (seen: remove `set_interface(INTERFACE_LP64)` and this test fails).
         for test in [
-            "blas::tests::mkl_products_match_an_f64_reference_on_every_layout",
-            "blas::tests::mkl_reads_every_integer_argument_as_32_bits",
+            "kernels::blas::tests::mkl_products_match_an_f64_reference_on_every_layout",
+            "kernels::blas::tests::mkl_reads_every_integer_argument_as_32_bits",
         ] {
             let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
                 .args(["--exact", test, "--test-threads=1"])

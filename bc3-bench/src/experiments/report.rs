@@ -12,11 +12,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use crate::plot::plot_runs;
+use crate::experiments::plot::plot_runs;
 use bc3_core::write_atomic;
 use bc3_core::{bootstrap, stats};
 
-use crate::results::{RunResults, algo_order, find_runs};
+use crate::experiments::results::{RunResults, algo_order, find_runs};
 
 /// Arguments of `report`.
 #[derive(Debug, Args)]
@@ -144,7 +144,11 @@ fn common_bias_steps(rs: &[&RunResults]) -> Vec<u64> {
 }
 
 /// Per-seed values of `f` at bias step `step`.
-fn at_step(rs: &[&RunResults], step: u64, f: impl Fn(&RunResults, &crate::results::BiasRow) -> f64) -> Vec<f64> {
+fn at_step(
+    rs: &[&RunResults],
+    step: u64,
+    f: impl Fn(&RunResults, &crate::experiments::results::BiasRow) -> f64,
+) -> Vec<f64> {
     rs.iter()
         .filter_map(|r| r.bias.iter().find(|b| b.step == step).map(|b| f(r, b)))
         .collect()
@@ -186,7 +190,7 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
                 .copied()
                 .filter(|r| r.bias.iter().any(|b| b.step == step))
                 .collect();
-            let v = |f: &dyn Fn(&RunResults, &crate::results::BiasRow) -> f64, digits| {
+            let v = |f: &dyn Fn(&RunResults, &crate::experiments::results::BiasRow) -> f64, digits| {
                 fmt_values(&at_step(&measured, step, f), digits)
             };
             let untrained = measured
@@ -220,7 +224,7 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
 /// The across-critic std with ddof 1 (bias.csv's `member_std` is ddof 0 over the K critics,
 /// mean over pairs: scaling each pair's std by `sqrt(K / (K - 1))` scales the mean), so that
 /// K = 2 and K = 5 compare; NaN for one critic.
-fn member_std_ddof1(r: &RunResults, b: &crate::results::BiasRow) -> f64 {
+fn member_std_ddof1(r: &RunResults, b: &crate::experiments::results::BiasRow) -> f64 {
     let k = b
         .members
         .or_else(|| {
@@ -355,7 +359,7 @@ impl Estimator {
     }
 
     /// A run's bias at a row under this estimator, against the plain or the soft return.
-    fn bias(self, r: &RunResults, b: &crate::results::BiasRow, soft: bool) -> f64 {
+    fn bias(self, r: &RunResults, b: &crate::experiments::results::BiasRow, soft: bool) -> f64 {
         match (self, soft) {
             (Self::MeanOfCritics, _) => r.mean_bias(b, soft),
             (Self::Own, false) => b.bias,
@@ -904,7 +908,7 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
         let series = scores
             .iter()
             .enumerate()
-            .map(|(colour, (algo, sc))| crate::plot::Series {
+            .map(|(colour, (algo, sc))| crate::experiments::plot::Series {
                 label: algo.clone(),
                 colour,
                 points: taus
@@ -915,10 +919,10 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
             })
             .collect();
         let profile = PathBuf::from(format!("{}-profile", stem.display()));
-        crate::plot::write_figure(
+        crate::experiments::plot::write_figure(
             &profile,
             &format!("Performance profile at step {step}: fraction of runs with return > tau"),
-            &[crate::plot::Panel {
+            &[crate::experiments::plot::Panel {
                 title: envs.join(", "),
                 series,
             }],
@@ -1164,7 +1168,7 @@ mod tests {
         let bias = rows
             .iter()
             .map(|&(step, updates, bias, mean_bias)| {
-                let mut row: crate::results::BiasRow = csv::Reader::from_reader(
+                let mut row: crate::experiments::results::BiasRow = csv::Reader::from_reader(
                     "step,pairs,rollouts,alpha,estimate,true_value,bias,soft_true_value,soft_bias,normalized_bias_mean,normalized_bias_std,plain_normalized_bias_mean,plain_normalized_bias_std,true_value_sem,soft_true_value_sem,env_steps,seconds\n0,1,1,0,0,0,0,0,0,0,0,0,0,0,0,0,0\n".as_bytes(),
                 )
                 .deserialize()

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use bc3_core::burn::tensor::{Device, Distribution, Tensor};
-use bc3_core::ensemble_op::ensemble_affine;
+use bc3_core::kernels::ensemble_op::ensemble_affine;
 use bc3_core::mlp::Mlp;
 use bc3_core::{Activation, CriticEnsembleConfig, device_by_name};
 use clap::Args;
@@ -140,7 +140,7 @@ pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
         .ok()
         .and_then(|t| t.parse().ok())
         .unwrap_or(0);
-    crate::train::with_threads(threads, || measure(args))
+    crate::commands::train::with_threads(threads, || measure(args))
 }
 
 fn measure(args: &BenchEnsembleArgs) -> Result<()> {
@@ -148,7 +148,7 @@ fn measure(args: &BenchEnsembleArgs) -> Result<()> {
         "bench ensemble: forward + backward, batch {} per member, hidden 2 x {HIDDEN}, {} iters x {} repeats (median)",
         args.batch, args.iters, args.repeats
     );
-    println!("matrix products: {}", bc3_core::blas::describe());
+    println!("matrix products: {}", bc3_core::kernels::blas::describe());
     println!("separate = K MLPs through the same fused kernel; burn Linear = K MLPs of plain burn `Linear`s");
     println!(
         "{:<8} {:<9} {:>2} {:>11} {:>12} {:>8} {:>10} {:>8} {:>13} {:>11} {:>11}",

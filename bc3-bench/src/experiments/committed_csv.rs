@@ -51,7 +51,7 @@ fn every_committed_csv_has_the_current_columns() {
                 RunDir::EPISODES => current_header::<EpisodeRow>(&path),
                 RunDir::BIAS => current_header::<BiasReport>(&path),
                 RunDir::BIAS_PAIRS => current_header::<PairValue>(&path),
-                "curves.csv" => Ok(crate::theory_cmd::CURVES_COLUMNS.join(",")),
+                "curves.csv" => Ok(crate::experiments::theory::CURVES_COLUMNS.join(",")),
                 other => Err(format!("{other} is no known bc3 file: add its row type to this test")),
             };
             let text = fs::read_to_string(&path).expect("readable");

@@ -15,7 +15,7 @@ use bc3_core::{stats, write_atomic};
 use clap::Args;
 
 use crate::build_info::this_build;
-use crate::plot::{Panel, Series, register_font, write_figure};
+use crate::experiments::plot::{Panel, Series, register_font, write_figure};
 
 /// Arguments of `theory`.
 #[derive(Debug, Args)]
@@ -72,7 +72,7 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let started = Instant::now();
     let device = Device::flex();
-    let cells = crate::train::with_threads(args.threads, || {
+    let cells = crate::commands::train::with_threads(args.threads, || {
         run_suite(&config, &device, |cell| {
             eprintln!(
                 "theory: {} / {} / {} ({} seeds) done at {:.0} s",

@@ -20,8 +20,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Deserialize;
 
+use crate::commands::train::load_config;
 use crate::run_dir::RunDir;
-use crate::train::load_config;
 use bc3_core::write_atomic;
 
 /// Arguments of `sweep`.
@@ -291,7 +291,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         );
         return Ok(());
     }
-    let stop = crate::train::stop_on_signals()?;
+    let stop = crate::commands::train::stop_on_signals()?;
     if let Some(i) = args.cell {
         let cell = cells
             .get(i)
@@ -306,8 +306,8 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
         let status = wait_forwarding(&mut child, &stop)?;
-        if status.code() == Some(crate::train::EXIT_STOPPED) {
-            return Err(crate::train::Stopped(format!(
+        if status.code() == Some(crate::commands::train::EXIT_STOPPED) {
+            return Err(crate::commands::train::Stopped(format!(
                 "cell {i} ({}) stopped by a signal after checkpointing; run the same command again to resume it",
                 cell.run_dir.display()
             ))
@@ -365,7 +365,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
                 let (cell, _) = running.swap_remove(i);
                 if status.success() {
                     println!("finished {}", cell.run_dir.display());
-                } else if status.code() == Some(crate::train::EXIT_STOPPED) {
+                } else if status.code() == Some(crate::commands::train::EXIT_STOPPED) {
                     println!("stopped {} (checkpointed)", cell.run_dir.display());
                     stopped.push(cell.run_dir.display().to_string());
                 } else {
@@ -386,7 +386,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         );
     }
     if stop.load(Ordering::SeqCst) {
-        return Err(crate::train::Stopped(format!(
+        return Err(crate::commands::train::Stopped(format!(
             "sweep {} stopped by a signal ({} running cells checkpointed); run the same command again to resume",
             sweep.name,
             stopped.len()
