@@ -76,10 +76,13 @@ impl Critics {
         }
     }
 
-    /// What the Bellman target reads: the target critics, the target rule and its aggregation
-    /// stream (the arguments [`target_values`] and [`soft_target`] begin with).
-    pub fn target_side(&mut self) -> (&CriticEnsemble, &dyn Aggregate, &mut AggregateCtx) {
-        (&self.target, self.target_rule.as_ref(), &mut self.agg_ctx)
+    /// The target critics with their rule and its aggregation stream: what a Bellman target reads.
+    pub fn target_side(&mut self) -> TargetCritics<'_> {
+        TargetCritics {
+            critics: &self.target,
+            rule: self.target_rule.as_ref(),
+            ctx: &mut self.agg_ctx,
+        }
     }
 
     /// One Adam step of every member towards `y`; returns (the loss summed over members, the
@@ -182,24 +185,41 @@ impl Critics {
     }
 }
 
-/// The soft Bellman target of every row of `batch` (paper eq. 16), `[B]`, no autodiff:
-/// `y = r + gamma (1 - terminated) (rule_i Qbar_i(s', a') - alpha log pi(a' | s'))` with
-/// `a' ~ pi(s')` reparameterised by `eps` `[B, act_dim]`; for independent batches the rule
-/// runs over ALL K target critics at each member's `(s'_kj, a'_kj)` (see [`target_values`]).
-#[allow(clippy::too_many_arguments)] // the equation's own terms, each named at the call
-pub fn soft_target(
-    target: &CriticEnsemble,
-    rule: &dyn Aggregate,
-    ctx: &mut AggregateCtx,
-    actor: &SquashedGaussianActor,
-    batch: &Batch,
-    eps: Tensor<2>,
-    alpha: &Alpha,
-    gamma: f64,
-) -> Tensor<1> {
-    let next = actor.sample(batch.next_obs.clone().without_autodiff(), eps);
-    let soft_q_next = target_values(target, rule, ctx, batch, next.action) - alpha.scale(next.log_prob);
-    batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * soft_q_next * gamma
+/// The target critics, their rule and its aggregation stream (see [`Critics::target_side`]).
+pub struct TargetCritics<'a> {
+    /// The Polyak-averaged ensemble, without autodiff.
+    pub critics: &'a CriticEnsemble,
+    /// The target rule.
+    pub rule: &'a dyn Aggregate,
+    /// Its stream (REDQ's subsets).
+    pub ctx: &'a mut AggregateCtx,
+}
+
+impl TargetCritics<'_> {
+    /// The Bellman target of every row of `batch` at the next actions, `[B]`, no autodiff:
+    /// `y = r + gamma (1 - terminated) rule_i Qbar_i(s', a')` (TD3, DDPG; see [`target_values`]).
+    pub fn target(&mut self, batch: &Batch, next_actions: Tensor<2>, gamma: f64) -> Tensor<1> {
+        let q_next = target_values(self.critics, self.rule, self.ctx, batch, next_actions);
+        batch.bellman(q_next, gamma)
+    }
+
+    /// The soft Bellman target of every row of `batch` (paper eq. 16), `[B]`, no autodiff:
+    /// `y = r + gamma (1 - terminated) (rule_i Qbar_i(s', a') - alpha log pi(a' | s'))` with
+    /// `a' ~ pi(s')` reparameterised by `eps` `[B, act_dim]`; for independent batches the rule
+    /// runs over ALL K target critics at each member's `(s'_kj, a'_kj)` (see [`target_values`]).
+    pub fn soft_target(
+        &mut self,
+        actor: &SquashedGaussianActor,
+        batch: &Batch,
+        eps: Tensor<2>,
+        alpha: &Alpha,
+        gamma: f64,
+    ) -> Tensor<1> {
+        let next = actor.sample(batch.next_obs.clone().without_autodiff(), eps);
+        let soft_q_next =
+            target_values(self.critics, self.rule, self.ctx, batch, next.action) - alpha.scale(next.log_prob);
+        batch.bellman(soft_q_next, gamma)
+    }
 }
 
 // The update's building blocks, free functions over the ensemble (pure: no stream state).
@@ -224,11 +244,8 @@ pub fn target_values(
             rule.aggregate(target.forward_shared(next_obs, next_actions), ctx)
         }
         BaggingMode::Independent => {
-            let (k, n) = (batch.members, batch.batch);
-            let [_, o] = next_obs.dims();
-            let [_, a] = next_actions.dims();
-            let q = target.forward_all(next_obs.reshape([k, n, o]), next_actions.reshape([k, n, a]));
-            rule.aggregate(q.reshape([target.members(), k * n]), ctx)
+            let q = target.forward_all(batch.member_rows(next_obs), batch.member_rows(next_actions));
+            rule.aggregate(q.reshape([target.members(), batch.members * batch.batch]), ctx)
         }
     }
 }
@@ -238,35 +255,23 @@ pub fn target_values(
 pub fn critic_values(critic: &CriticEnsemble, batch: &Batch) -> Tensor<2> {
     match batch.mode {
         BaggingMode::Shared | BaggingMode::Bootstrap => critic.forward_shared(batch.obs.clone(), batch.actions.clone()),
-        BaggingMode::Independent => {
-            let (k, n) = (batch.members, batch.batch);
-            let [_, o] = batch.obs.dims();
-            let [_, a] = batch.actions.dims();
-            critic.forward(
-                batch.obs.clone().reshape([k, n, o]),
-                batch.actions.clone().reshape([k, n, a]),
-            )
-        }
+        BaggingMode::Independent => critic.forward(
+            batch.member_rows(batch.obs.clone()),
+            batch.member_rows(batch.actions.clone()),
+        ),
     }
 }
 
 /// The observations the actor trains on when it reuses the critic batch, `[N, obs_dim]`: the
 /// shared batch, or member 0's rows of independent batches (see [`crate::ActorBatch::Critic`]).
 pub fn critic_batch_obs(batch: &Batch) -> Tensor<2> {
-    match batch.mode {
-        BaggingMode::Independent => batch.obs.clone().narrow(0, 0, batch.batch),
-        BaggingMode::Shared | BaggingMode::Bootstrap => batch.obs.clone(),
-    }
+    batch.first_member(batch.obs.clone())
 }
 
 /// `sum_k 0.5 * mean_n (Q_k - y)^2` (SB3/CleanRL's loss summed over critics), bootstrap
 /// weights applied; `y` is `[B]` and treated as a constant.
 pub fn critic_loss(q: Tensor<2>, y: Tensor<1>, batch: &Batch) -> Tensor<1> {
-    let [k, n] = q.dims();
-    let y = match batch.mode {
-        BaggingMode::Independent => y.reshape([k, n]),
-        BaggingMode::Shared | BaggingMode::Bootstrap => y.reshape([1, n]).expand([k, n]),
-    };
+    let y = batch.targets_for(y, q.dims());
     let sq = (q - y.detach()).powi_scalar(2);
     let sq = match &batch.weights {
         Some(w) => sq * w.clone(),

@@ -17,7 +17,6 @@ use crate::actor_critic::{ActorCritic, Family, Shared, TrainedActor};
 use crate::agent::{BatchPolicy, PendingMetrics, rows};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, module_bytes};
 use crate::config::AgentConfig;
-use crate::critics::target_values;
 use crate::noise::normal;
 
 /// TD3 / DDPG: deterministic tanh actor with a target copy, K-member critic ensemble.
@@ -73,9 +72,7 @@ impl Family for Deterministic {
                 y_next = (y_next + eps).clamp(-1.0, 1.0);
             }
             let next_actions = self.actor_target.scaling.apply(y_next);
-            let (target, rule, ctx) = critics.target_side();
-            let q_next = target_values(target, rule, ctx, &batch, next_actions);
-            batch.rewards.clone().without_autodiff() + batch.not_done.clone().without_autodiff() * q_next * gamma
+            critics.target_side().target(&batch, next_actions, gamma)
         });
         let (critic_loss_sum, q_mean) = critics.regress(&batch, y, c.critic_lr);
 

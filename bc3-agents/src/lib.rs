@@ -7,7 +7,7 @@
 //! - [`checkpoint`]: the typed state of a run on disk;
 //! - [`agent`]: the [`Agent`] interface the trainer drives, [`BatchPolicy`] and what the critics
 //!   answer ([`CriticEstimates`]); `noise`: Gaussian noise from a run's streams;
-//! - `critics`: the critic side both families share ([`soft_target`], [`target_values`]);
+//! - `critics`: the critic side both families share ([`TargetCritics`], [`target_values`]);
 //!   [`actor_critic`]: the one [`Agent`] impl, [`ActorCritic`], over a [`Family`]; [`stochastic`]: SAC and BC3
 //!   ([`StochasticActorCritic`]); [`deterministic`]: TD3 and DDPG ([`DeterministicActorCritic`]);
 //!   [`builder`]: [`AgentBuilder`] (custom aggregation rules plug in here);
@@ -42,7 +42,7 @@ pub use config::{
     ActorBatch, ActorKind, AgentConfig, BiasConfig, ConfigFileError, RunConfig, Temperature, TrainerConfig,
     read_config_table,
 };
-pub use critics::{critic_loss, soft_target, target_values};
+pub use critics::{TargetCritics, critic_loss, target_values};
 pub use deterministic::{Deterministic, DeterministicActorCritic};
 pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};
 pub use provenance::{BuildInfo, Provenance};

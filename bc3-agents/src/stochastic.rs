@@ -18,7 +18,7 @@ use crate::actor_critic::{ActorCritic, Family, Shared, TrainedActor};
 use crate::agent::{Alpha, BatchPolicy, PendingMetrics, rows, to_f64};
 use crate::checkpoint::{AgentState, CheckpointError, load_module, load_optimizer, module_bytes, optimizer_bytes};
 use crate::config::{AgentConfig, Temperature};
-use crate::critics::{adam, scalar, soft_target};
+use crate::critics::{adam, scalar};
 use crate::noise::normal;
 
 /// SAC / BC3: squashed-Gaussian actor, K-member critic ensemble, entropy temperature.
@@ -117,8 +117,9 @@ impl Family for Stochastic {
         let y = timed(Phase::TargetValues, || {
             let rows = batch.obs.dims()[0];
             let eps = normal(&mut critics.noise_rng, rows, shared.act_dim, 1.0, &inner);
-            let (target, rule, ctx) = critics.target_side();
-            soft_target(target, rule, ctx, &self.actor.eval, &batch, eps, &alpha, gamma)
+            critics
+                .target_side()
+                .soft_target(&self.actor.eval, &batch, eps, &alpha, gamma)
         });
         let (critic_loss_sum, q_mean) = critics.regress(&batch, y, c.critic_lr);
 

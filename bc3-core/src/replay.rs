@@ -78,6 +78,46 @@ pub struct Batch {
     pub batch: usize,
 }
 
+impl Batch {
+    /// Whether each member has rows of its own (independent batches: member k's N rows are rows
+    /// `kN..(k+1)N`), rather than all members reading the one batch.
+    pub fn per_member(&self) -> bool {
+        self.mode == BaggingMode::Independent
+    }
+
+    /// Rows `[K*N, d]` of an independent batch as the members read them, `[K, N, d]`.
+    pub fn member_rows(&self, rows: Tensor<2>) -> Tensor<3> {
+        let [_, d] = rows.dims();
+        rows.reshape([self.members, self.batch, d])
+    }
+
+    /// The row-wise targets `[B]` laid out as the critics' estimates `[k, n]`: each member its
+    /// own rows (independent), or the one batch's rows for every member (shared, bootstrap).
+    pub fn targets_for(&self, y: Tensor<1>, [k, n]: [usize; 2]) -> Tensor<2> {
+        if self.per_member() {
+            y.reshape([k, n])
+        } else {
+            y.reshape([1, n]).expand([k, n])
+        }
+    }
+
+    /// The rows one actor step trains on when it reuses the critic batch, `[N, d]`: member 0's
+    /// of an independent batch, the whole batch otherwise.
+    pub fn first_member(&self, rows: Tensor<2>) -> Tensor<2> {
+        if self.per_member() {
+            rows.narrow(0, 0, self.batch)
+        } else {
+            rows
+        }
+    }
+
+    /// The Bellman target `r + gamma (1 - terminated) q_next` of every row, `[B]`, without
+    /// autodiff (both families' targets end here).
+    pub fn bellman(&self, q_next: Tensor<1>, gamma: f64) -> Tensor<1> {
+        self.rewards.clone().without_autodiff() + self.not_done.clone().without_autodiff() * q_next * gamma
+    }
+}
+
 /// Fixed-capacity ring buffer of transitions, stored column-wise in f32.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ReplayBuffer {

@@ -3,7 +3,7 @@
 //! `y_kj = r_kj + gamma (1 - terminated_kj) (rule_i Qbar_i(s'_kj, a'_kj) - alpha log pi(a'_kj | s'_kj))`
 //! for every member k, every row j of k's own mini-batch, and the rule over ALL K target critics i.
 
-use bc3_agents::{Alpha, soft_target};
+use bc3_agents::{Alpha, TargetCritics};
 use bc3_core::burn::tensor::{Device, Tensor, TensorData};
 use bc3_core::{
     Activation, Aggregate, AggregateCtx, AggregateRule, BaggingMode, CriticEnsemble, CriticEnsembleConfig, PolicyShape,
@@ -114,7 +114,13 @@ fn targets(rule_name: &str, rule: Box<dyn Aggregate>) -> (Vec<f64>, Vec<f64>, Ve
     let eps_t = Tensor::<2>::from_data(TensorData::new(eps.clone(), [K * N, ACT]), &device);
     let mut ctx = AggregateCtx::new(0);
     let alpha = Alpha::Host(ALPHA);
-    let y: Vec<f64> = soft_target(&target, rule.as_ref(), &mut ctx, &actor, &batch, eps_t, &alpha, GAMMA)
+    let mut side = TargetCritics {
+        critics: &target,
+        rule: rule.as_ref(),
+        ctx: &mut ctx,
+    };
+    let y: Vec<f64> = side
+        .soft_target(&actor, &batch, eps_t, &alpha, GAMMA)
         .into_data()
         .iter::<f32>()
         .map(f64::from)
