@@ -853,6 +853,15 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
             BOOTSTRAP_RESAMPLES,
             BOOTSTRAP_SEED,
         );
+        if seeds < 2 {
+            // One run per task has nothing to resample: its value, not a zero-width interval.
+            let _ = writeln!(
+                md,
+                "| {algo} | {seeds} | {:.1} (1 seed: no interval) | {:.1} (1 seed: no interval) | none |",
+                iqm.estimate, mean.estimate
+            );
+            continue;
+        }
         let _ = writeln!(
             md,
             "| {algo} | {seeds} | {:.1} [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] | {} |",
