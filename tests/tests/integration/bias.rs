@@ -286,19 +286,22 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
             .collect();
         CriticEstimates { own: truth, members }
     };
-    let r = measure_bias(&BiasTask {
-        buffer: &buffer,
-        estimate: &estimate,
-        policy: &Constant(0.5),
-        make_env: &chain_factory,
-        gamma: GAMMA,
-        alpha: 0.0,
-        config: &config,
-        step: 7,
-        updates: Some(3),
-        seed: 2,
-    })
-    .unwrap();
+    // One task, with the estimator as the variable.
+    let measure_with = |estimate: &bc3_agents::bias::Estimator<'_>| {
+        measure_bias(&BiasTask {
+            buffer: &buffer,
+            estimate,
+            policy: &Constant(0.5),
+            make_env: &chain_factory,
+            gamma: GAMMA,
+            alpha: 0.0,
+            config: &config,
+            step: 7,
+            updates: Some(3),
+            seed: 2,
+        })
+    };
+    let r = measure_with(&estimate).unwrap();
     assert_eq!((r.members, r.updates), (Some(3), Some(3)));
     assert!(r.bias.abs() < 1e-6, "own estimate is exact: {}", r.bias);
     assert!((r.mean_bias - 4.0).abs() < 1e-6, "member mean is +4: {}", r.mean_bias);
@@ -323,20 +326,6 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
         "the own estimate's per-pair bias is 0 everywhere"
     );
     // A malformed estimator is refused, not measured.
-    let measure_with = |estimate: &bc3_agents::bias::Estimator<'_>| {
-        measure_bias(&BiasTask {
-            buffer: &buffer,
-            estimate,
-            policy: &Constant(0.5),
-            make_env: &chain_factory,
-            gamma: GAMMA,
-            alpha: 0.0,
-            config: &config,
-            step: 7,
-            updates: None,
-            seed: 2,
-        })
-    };
     let short = |_: &[f32], _: &[f32], n: usize| CriticEstimates::single(vec![0.0; n - 1]);
     assert!(measure_with(&short).is_err());
     // An estimator that returns no member values has no member mean: refused, not read as 0.
