@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
 # The whole test suite: bootstraps MuJoCo, the rerun CLI (to verify .rrd files) and a Vulkan
 # driver if needed, checks formatting and lints, then runs every test of the workspace (unit,
-# integration, doc-tests) in the one release profile, in two builds that share a target dir:
+# integration, doc-tests) in the one release profile, in two builds that share a target dir,
+# and the Python package's tests between them:
 #   1. the CPU build (flex + ndarray: what `scripts/run.sh` and `cargo bc3` build), every test;
-#   2. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
+#   2. the Python package: scripts/test_python.sh (a fresh venv, `pip install ./bc3-py[test]`,
+#      pytest on bc3-py/tests);
+#   3. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
 #      the NdArray backend, which its tests do not use and which would cost ~3 min to compile a
 #      second time), only the two GPU test binaries (`gpu`, `gpu_train`), on whatever Vulkan
 #      driver there is: lavapipe, Mesa's software one, where no GPU is. The two binaries run
 #      side by side. Cargo keeps both builds, so later runs rebuild neither.
 # Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the GPU
-# stage then runs only with BC3_GPU_TESTS=1.
+# and Python stages then run only with BC3_GPU_TESTS=1.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh" --rerun
 cd "$root"
+# pyo3 (bc3-py) reads the interpreter named here at build time: the Python stage's venv, so
+# that the CPU build and the package build agree (scripts/test_python.sh makes the venv again).
+py_venv="$(realpath -m "$root/.deps")/py-test-venv"
+[ -x "$py_venv/bin/python" ] || python3 -m venv "$py_venv"
+export PYO3_PYTHON="$py_venv/bin/python"
 cargo fmt --all -- --check
 # Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe),
 # on the CPU build's sources (code behind the GPU features is type-checked by stage 2's build).
@@ -37,12 +45,14 @@ if slurm_env="$("$root/scripts/slurm_local.sh" start)"; then
 else
   echo "test.sh: no local SLURM (see the message above); the SLURM test will skip" >&2
 fi
-echo "test.sh: stage 1 of 2, the CPU build" >&2
+echo "test.sh: stage 1 of 3, the CPU build" >&2
 cargo test --release --workspace "$@"
 if [ "$#" -gt 0 ] && [ "${BC3_GPU_TESTS:-0}" != 1 ]; then
-  echo "test.sh: filtered run: GPU stage skipped (BC3_GPU_TESTS=1 runs it)" >&2
+  echo "test.sh: filtered run: Python and GPU stages skipped (BC3_GPU_TESTS=1 runs them)" >&2
   exit 0
 fi
+echo "test.sh: stage 2 of 3, the Python package (pip install ./bc3-py in a fresh venv, pytest)" >&2
+"$root/scripts/test_python.sh"
 # Mesa's Vulkan loader wants a runtime directory (else it prints an error per device it opens).
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/bc3-xdg-$(id -u)}"
 mkdir -p -m 700 "$XDG_RUNTIME_DIR"
@@ -52,7 +62,7 @@ else
   echo "test.sh: no Vulkan driver (see the message above); the GPU tests will skip" >&2
   export BC3_NO_VULKAN=1
 fi
-echo "test.sh: stage 2 of 2, the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests" >&2
+echo "test.sh: stage 3 of 3, the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests" >&2
 gpu_tests=(cargo test --release --workspace --no-default-features --features bc3-core/wgpu)
 "${gpu_tests[@]}" --test gpu --test gpu_train --no-run
 # The two GPU test binaries run side by side. lavapipe compiles each new kernel with LLVM on the

@@ -33,7 +33,7 @@ pub struct Shared {
 }
 
 /// A family's own part of the agent: its actor(s), their optimisers and its update.
-pub trait Family: Sized {
+pub trait Family: Sized + Send {
     /// Builds the actor side: networks of `shape` (the config's widths, the env's bounds),
     /// weights drawn from `rng` (the run's actor-init stream).
     fn new(config: &AgentConfig, shape: PolicyShape, rng: &mut ChaCha8Rng, device: &Device) -> Self;

@@ -126,7 +126,7 @@ impl Alpha {
 }
 
 /// An off-policy agent as the trainer sees it.
-pub trait Agent {
+pub trait Agent: Send {
     /// Config name (`sac`, `bc3`, ...).
     fn name(&self) -> &str;
 

@@ -178,17 +178,28 @@ impl<'a> Trainer<'a> {
             )));
         }
         agent.load_state(&checkpoint.agent)?;
-        env.reset(None);
-        env.restore(&checkpoint.state.env)
-            .map_err(|e| CheckpointError::Incompatible(e.to_string()))?;
-        let step = checkpoint.state.step;
+        let mut state = checkpoint.state;
+        if env.restores_state() {
+            env.reset(None);
+            env.restore(&state.env)
+                .map_err(|e| CheckpointError::Incompatible(e.to_string()))?;
+        } else {
+            // The env's state was not saved (a Python env): the interrupted episode is dropped
+            // and a new one starts from the next episode's own reset stream, as after an
+            // episode end, so the resumed run is still reproducible from the checkpoint.
+            let reset = seeding::derive(checkpoint.trainer.seed, Stream::TrainReset, state.episodes);
+            state.obs = env.reset(Some(reset));
+            (state.episode_return, state.episode_len) = (0.0, 0);
+            state.episodes += 1;
+        }
+        let step = state.step;
         Ok(Self {
             config: checkpoint.trainer,
             agent,
             env,
             eval_env,
             buffer: checkpoint.buffer,
-            state: checkpoint.state,
+            state,
             clock: (Instant::now(), step),
             last_checkpoint: None,
             build: BuildInfo::unknown(),

@@ -8,8 +8,10 @@ mod bench;
 mod build_info;
 mod commands;
 mod experiments;
+mod run_config;
 mod run_dir;
 mod run_lock;
+pub mod session;
 mod sinks;
 
 use commands::{bias as bias_cmd, demo, eval, export, replay, sweep, train};
@@ -84,10 +86,10 @@ impl Cli {
         allocator::keep_freed_memory();
         let result = run(CommandLine::parse());
         if let Err(e) = &result
-            && let Some(stopped) = e.downcast_ref::<train::Stopped>()
+            && let Some(stopped) = e.downcast_ref::<session::Stopped>()
         {
             eprintln!("{stopped}");
-            std::process::exit(train::EXIT_STOPPED);
+            std::process::exit(session::EXIT_STOPPED);
         }
         result
     }

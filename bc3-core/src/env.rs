@@ -104,6 +104,15 @@ pub enum EnvError {
         /// Length expected.
         expected: usize,
     },
+    /// An environment outside bc3 (a Python one) failed or returned something bc3 cannot use;
+    /// the message names what and how to fix it.
+    #[error("environment {env}: {message}")]
+    External {
+        /// Environment id.
+        env: String,
+        /// What went wrong.
+        message: String,
+    },
     /// A snapshot that does not belong to this environment.
     #[error("state snapshot does not fit {env}: {reason}")]
     IncompatibleState {
@@ -261,8 +270,16 @@ pub trait Env: Send {
     fn restore(&mut self, state: &SimState) -> Result<(), EnvError>;
 
     /// Sets positions and velocities as Gymnasium's `set_state(qpos, qvel)` does (MuJoCo: then
-    /// `mj_forward`); the time-limit counter is left as it is.
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError>;
+    /// `mj_forward`); the time-limit counter is left as it is. Returns the observation at the
+    /// new state, `[obs_dim]` (what Gymnasium's `reset_model` returns after its `set_state`).
+    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError>;
+
+    /// Whether [`Env::snapshot`] and [`Env::restore`] round-trip the full state (every env of
+    /// bc3-envs). An env that cannot (one written in Python) returns `false`: a resumed run then
+    /// starts a new episode instead of continuing the interrupted one.
+    fn restores_state(&self) -> bool {
+        true
+    }
 
     /// Steps after which the episode is truncated, if any (1000 for the MuJoCo tasks).
     fn max_episode_steps(&self) -> Option<u32> {

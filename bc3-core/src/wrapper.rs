@@ -55,8 +55,12 @@ pub trait Wrapper: Send {
         self.inner_mut().restore(state)
     }
     /// See [`Env::set_qpos_qvel`].
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
+    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError> {
         self.inner_mut().set_qpos_qvel(qpos, qvel)
+    }
+    /// See [`Env::restores_state`].
+    fn restores_state(&self) -> bool {
+        self.inner().restores_state()
     }
     /// See [`Env::max_episode_steps`].
     fn max_episode_steps(&self) -> Option<u32> {
@@ -104,8 +108,11 @@ impl<W: Wrapper> Env for W {
     fn restore(&mut self, state: &SimState) -> Result<(), EnvError> {
         Wrapper::restore(self, state)
     }
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
+    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError> {
         Wrapper::set_qpos_qvel(self, qpos, qvel)
+    }
+    fn restores_state(&self) -> bool {
+        Wrapper::restores_state(self)
     }
     fn max_episode_steps(&self) -> Option<u32> {
         Wrapper::max_episode_steps(self)

@@ -12,6 +12,7 @@
 
 pub mod classic;
 pub mod mujoco;
+pub mod numpy_scalar;
 pub mod registry;
 pub mod time_limit;
 

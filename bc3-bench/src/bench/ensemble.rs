@@ -140,7 +140,7 @@ pub fn run(args: &BenchEnsembleArgs) -> Result<()> {
         .ok()
         .and_then(|t| t.parse().ok())
         .unwrap_or(0);
-    crate::commands::train::with_threads(threads, || measure(args))
+    crate::session::with_threads(threads, || measure(args))
 }
 
 fn measure(args: &BenchEnsembleArgs) -> Result<()> {

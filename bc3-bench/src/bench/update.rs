@@ -195,7 +195,7 @@ pub fn run(args: &BenchUpdateArgs) -> Result<()> {
             .ok()
             .and_then(|t| t.parse().ok())
             .unwrap_or(0);
-        return crate::commands::train::with_threads(threads, || child(args));
+        return crate::session::with_threads(threads, || child(args));
     }
     println!(
         "bench update: one full SAC/BC3 update, batch 256, 2 x 256, {} updates x {} repeats (median)",

@@ -9,7 +9,7 @@ use bc3_core::{Env, device_by_name};
 use bc3_envs::{EnvOptions, make};
 use clap::Args;
 
-use crate::commands::train::load_config;
+use crate::run_config::load_config;
 use crate::run_dir::RunDir;
 use bc3_core::write_atomic;
 

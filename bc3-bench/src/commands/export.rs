@@ -13,7 +13,7 @@ use bc3_envs::{EnvOptions, make};
 use clap::Args;
 use safetensors::tensor::{Dtype, TensorView};
 
-use crate::commands::train::load_config;
+use crate::run_config::load_config;
 use crate::run_dir::RunDir;
 use bc3_core::write_atomic;
 

@@ -20,7 +20,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Deserialize;
 
-use crate::commands::train::load_config;
+use crate::run_config::load_config;
 use crate::run_dir::RunDir;
 use bc3_core::write_atomic;
 
@@ -306,8 +306,8 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
         let status = wait_forwarding(&mut child, &stop)?;
-        if status.code() == Some(crate::commands::train::EXIT_STOPPED) {
-            return Err(crate::commands::train::Stopped(format!(
+        if status.code() == Some(crate::session::EXIT_STOPPED) {
+            return Err(crate::session::Stopped(format!(
                 "cell {i} ({}) stopped by a signal after checkpointing; run the same command again to resume it",
                 cell.run_dir.display()
             ))
@@ -365,7 +365,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
                 let (cell, _) = running.swap_remove(i);
                 if status.success() {
                     println!("finished {}", cell.run_dir.display());
-                } else if status.code() == Some(crate::commands::train::EXIT_STOPPED) {
+                } else if status.code() == Some(crate::session::EXIT_STOPPED) {
                     println!("stopped {} (checkpointed)", cell.run_dir.display());
                     stopped.push(cell.run_dir.display().to_string());
                 } else {
@@ -386,7 +386,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         );
     }
     if stop.load(Ordering::SeqCst) {
-        return Err(crate::commands::train::Stopped(format!(
+        return Err(crate::session::Stopped(format!(
             "sweep {} stopped by a signal ({} running cells checkpointed); run the same command again to resume",
             sweep.name,
             stopped.len()

@@ -72,7 +72,7 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let started = Instant::now();
     let device = Device::flex();
-    let cells = crate::commands::train::with_threads(args.threads, || {
+    let cells = crate::session::with_threads(args.threads, || {
         run_suite(&config, &device, |cell| {
             eprintln!(
                 "theory: {} / {} / {} ({} seeds) done at {:.0} s",

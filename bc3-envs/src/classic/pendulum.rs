@@ -1,6 +1,8 @@
 //! Pendulum-v1 exactly as Gymnasium's `classic_control/pendulum.py` (g = 10).
 
 use bc3_core::{BoxSpace, Env, EnvError, SimState, Step};
+
+use crate::numpy_scalar::{square, square_f32};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -47,7 +49,7 @@ impl Pendulum {
     /// Gymnasium's observation: float32 `[cos th, sin th, th_dot]`, widened to f64.
     /// Gymnasium's dynamics given the control cost and torque term of the action.
     fn integrate(&mut self, u_cost: f64, torque: f64) -> Step {
-        let costs = angle_normalize(self.th).powi(2) + 0.1 * self.th_dot.powi(2) + u_cost;
+        let costs = square(angle_normalize(self.th)) + 0.1 * square(self.th_dot) + u_cost;
         let new_th_dot = self.th_dot + (3.0 * G / (2.0 * L) * self.th.sin() + torque) * DT;
         let new_th_dot = new_th_dot.clamp(-MAX_SPEED, MAX_SPEED);
         self.th += new_th_dot * DT;
@@ -106,7 +108,7 @@ impl Env for Pendulum {
         }
         // Gymnasium clips in float32 and mixes f32 and f64 exactly like this (NumPy 2 promotion).
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
-        let u_cost = (0.001f32 * (u * u)) as f64;
+        let u_cost = (0.001f32 * square_f32(u)) as f64;
         let torque = (3.0f32 / (M * L * L) as f32 * u) as f64;
         Ok(self.integrate(u_cost, torque))
     }
@@ -121,7 +123,7 @@ impl Env for Pendulum {
         }
         // A float64 action stays float64 throughout, as in Gymnasium.
         let u = action[0].clamp(-f64::from(MAX_TORQUE), f64::from(MAX_TORQUE));
-        Ok(self.integrate(0.001 * (u * u), 3.0 / (M * L * L) * u))
+        Ok(self.integrate(0.001 * square(u), 3.0 / (M * L * L) * u))
     }
 
     fn dt(&self) -> f64 {
@@ -150,12 +152,12 @@ impl Env for Pendulum {
         }
     }
 
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
+    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError> {
         match (qpos, qvel) {
             ([th], [th_dot]) => {
                 self.th = *th;
                 self.th_dot = *th_dot;
-                Ok(())
+                Ok(self.obs())
             }
             _ => Err(EnvError::Dimension {
                 what: "qpos+qvel",

@@ -154,10 +154,10 @@ impl<T: Task> Env for MujocoEnv<T> {
         Ok(())
     }
 
-    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), EnvError> {
+    fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError> {
         self.sim.set_state(qpos, qvel)?;
         self.progress = self.task.progress(&self.sim);
-        Ok(())
+        Ok(self.observe())
     }
 
     fn body_poses(&self) -> Vec<BodyPose> {

@@ -4,6 +4,7 @@ use bc3_core::{Action, EnvError};
 
 use super::env::{Outcome, Task, extend_clipped};
 use super::sim::{MujocoSim, Noise};
+use crate::numpy_scalar::square;
 
 /// Cart with two poles: obs `qpos[:1] ++ sin(qpos[1:]) ++ cos(qpos[1:]) ++ clip(qvel) ++
 /// clip(qfrc_constraint)[:1]` (9); terminated when the tip's height `y <= 1`.
@@ -49,8 +50,10 @@ impl Task for InvertedDoublePendulum {
         let [x, _, y] = d.site_xpos()[0];
         let terminated = y <= 1.0;
         let (v1, v2) = (d.qvel()[1], d.qvel()[2]);
-        let dist_penalty = 0.01 * x * x + (y - 2.0) * (y - 2.0);
-        let vel_penalty = 1e-3 * v1 * v1 + 5e-3 * v2 * v2;
+        // Gymnasium: `0.01 * x**2 + (y - 2) ** 2` and `1e-3 * v1**2 + 5e-3 * v2**2` on NumPy
+        // scalars, whose `**` is the C library's pow.
+        let dist_penalty = 0.01 * square(x) + square(y - 2.0);
+        let vel_penalty = 1e-3 * square(v1) + 5e-3 * square(v2);
         let alive = if terminated { 0.0 } else { self.healthy_reward };
         Outcome {
             reward: alive - dist_penalty - vel_penalty,

@@ -70,8 +70,8 @@ impl Env for Chain {
         self.t = state.elapsed_steps;
         Ok(())
     }
-    fn set_qpos_qvel(&mut self, _: &[f64], _: &[f64]) -> Result<(), EnvError> {
-        Ok(())
+    fn set_qpos_qvel(&mut self, _: &[f64], _: &[f64]) -> Result<Vec<f64>, EnvError> {
+        Ok(vec![f64::from(self.t) / f64::from(H)])
     }
 }
 

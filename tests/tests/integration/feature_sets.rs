@@ -1,5 +1,6 @@
-//! The three builds of the test command agree on the features of every crate they share, so
-//! neither the test build nor the GPU variant recompiles what the CPU build already compiled.
+//! The four builds of the test command agree on the features of every crate they share, so
+//! neither the test build, the Python package (maturin builds bc3-py alone) nor the GPU variant
+//! recompiles what the CPU build already compiled.
 //!
 //! Cargo gives a crate built with other features another hash, and everything above it with
 //! it: one `default` feature of regex-syntax that only proptest (a dev-dependency) asks for
@@ -17,14 +18,20 @@ use std::process::Command;
 const GPU_CHANGES_BY_DESIGN: [&str; 5] = ["burn", "burn-backend", "burn-core", "burn-dispatch", "burn-tensor"];
 
 /// `name version` -> the feature lists it is built with (one per instance: host and target
-/// builds of a crate may differ), from `cargo tree` over the workspace; workspace members
-/// (path packages) are left out.
+/// builds of a crate may differ), from `cargo tree` over the workspace (or the one package
+/// `args` selects with `-p`); workspace members (path packages) are left out.
 fn feature_sets(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| env!("CARGO").to_string());
     let out = Command::new(&cargo)
         .current_dir(&root)
-        .args(["tree", "--locked", "--workspace", "--prefix", "none", "-f", "{p} [{f}]"])
+        .args(["tree", "--locked", "--prefix", "none", "-f", "{p} [{f}]"])
+        // One package (`-p NAME`, as maturin builds bc3-py) or, by default, the workspace.
+        .args(if args.contains(&"-p") {
+            &[][..]
+        } else {
+            &["--workspace"][..]
+        })
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("running `{cargo} tree`: {e}"));
@@ -137,7 +144,11 @@ fn cpu_test_and_gpu_builds_share_their_common_crates() {
         gpu.contains_key("burn-wgpu v0.22.1") && !gpu.contains_key("burn-ndarray v0.22.1"),
         "the GPU variant should build wgpu and not NdArray"
     );
+    // `pip install ./bc3-py`: maturin builds the one package, with its default features.
+    let python = feature_sets(&["-p", "bc3-py", "-e", "normal,build"]);
+    assert!(python.contains_key("pyo3 v0.30.1") && python.contains_key("burn-flex v0.22.1"));
     let mut problems = drift("the CPU build", &cpu, "the test build", &test, &[]);
+    problems.extend(drift("the CPU build", &cpu, "the Python package build", &python, &[]));
     problems.extend(drift(
         "the test build",
         &test,

@@ -180,7 +180,7 @@ fn a_float64_action_that_float32_would_round_is_refused_by_float32_only_envs() {
         fn restore(&mut self, state: &bc3_core::SimState) -> Result<(), bc3_core::EnvError> {
             self.0.restore(state)
         }
-        fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), bc3_core::EnvError> {
+        fn set_qpos_qvel(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, bc3_core::EnvError> {
             self.0.set_qpos_qvel(qpos, qvel)
         }
     }

@@ -89,7 +89,7 @@ fn circle(uses: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
 #[test]
 fn no_crate_has_an_import_circle_between_its_modules() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    for krate in ["bc3-core", "bc3-envs", "bc3-agents", "bc3-bench"] {
+    for krate in ["bc3-core", "bc3-envs", "bc3-agents", "bc3-bench", "bc3-py"] {
         let uses = module_uses(&root.join(krate).join("src"));
         assert!(uses.len() >= 3, "{krate}: only {} modules found", uses.len());
         if let Some(c) = circle(&uses) {

@@ -168,3 +168,50 @@ fn foreign_and_corrupted_checkpoints_are_refused_and_nothing_is_overwritten() {
     );
     std::fs::remove_dir_all(path.parent().unwrap()).ok();
 }
+
+/// An env whose state cannot be saved (as a Python env's): Pendulum that refuses `restore`.
+struct Unrestorable(Box<dyn Env>);
+
+impl bc3_core::Wrapper for Unrestorable {
+    type Inner = Box<dyn Env>;
+    fn inner(&self) -> &Self::Inner {
+        &self.0
+    }
+    fn inner_mut(&mut self) -> &mut Self::Inner {
+        &mut self.0
+    }
+    fn restore(&mut self, _: &bc3_core::SimState) -> Result<(), bc3_core::EnvError> {
+        Err(bc3_core::EnvError::External {
+            env: "unrestorable".into(),
+            message: "no restore".into(),
+        })
+    }
+    fn restores_state(&self) -> bool {
+        false
+    }
+}
+
+#[test]
+fn an_env_that_cannot_restore_resumes_at_a_new_episode_from_its_own_seed_stream() {
+    use bc3_core::seeding::{Stream, derive};
+    let config = AgentConfig::sac();
+    let (mut a, env, eval_env) = agent(&config, "Pendulum-v1");
+    let (mut env, mut eval_env) = (Unrestorable(env), Unrestorable(eval_env));
+    let mut trainer = Trainer::new(trainer_config(), a.as_mut(), &mut env, &mut eval_env);
+    // 300 steps: mid-way through the second 200-step episode.
+    trainer.run_until(300, &mut MemorySink::default()).unwrap();
+    let checkpoint = trainer.checkpoint();
+    drop(trainer);
+    assert_eq!((checkpoint.state.episodes, checkpoint.state.episode_len), (2, 100));
+    let (mut b, env, eval_env) = agent(&config, "Pendulum-v1");
+    let (mut env, mut eval_env) = (Unrestorable(env), Unrestorable(eval_env));
+    let resumed = Trainer::resume(checkpoint.clone(), b.as_mut(), &mut env, &mut eval_env).unwrap();
+    let state = resumed.checkpoint().state;
+    assert_eq!(state.step, 300);
+    assert_eq!((state.episodes, state.episode_len, state.episode_return), (3, 0, 0.0));
+    // The new episode starts where a fresh env seeded from the run's third reset stream starts.
+    let mut fresh = make("Pendulum-v1", &EnvOptions::default()).unwrap();
+    let want = fresh.reset(Some(derive(checkpoint.trainer.seed, Stream::TrainReset, 2)));
+    assert_eq!(state.obs, want);
+    assert_ne!(state.obs, checkpoint.state.obs);
+}

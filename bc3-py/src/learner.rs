@@ -1,0 +1,432 @@
+//! `bc3._bc3.Learner`: one agent, its run directory and its env (a task of bc3-envs, stepped
+//! natively, or a Python Gymnasium env through [`PyEnv`]), trained by bc3's one trainer through
+//! [`bc3_bench::session::train_session`], the code `bc3-bench train` runs.
+//!
+//! `learn` trains on a worker thread detached from the interpreter while the calling thread
+//! polls Python's signal handlers every 20 ms: Ctrl-C (or the SIGTERM handler the Python side
+//! installs) sets the trainer's stop flag, the trainer writes its checkpoint at the next step
+//! boundary, and the handler's exception is raised after that.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use bc3_agents::{Agent, AgentBuilder, Checkpoint, RunConfig, TrainError};
+use bc3_bench::session::{RerunMode, RunDir, RunLock, SessionOptions, Stopped, train_session, with_threads};
+use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
+use bc3_envs::{EnvOptions, make};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::model_file::SavedModel;
+use crate::py_env::{ErrorSlot, PyEnv};
+
+/// Where a learner's transitions come from.
+enum EnvSource {
+    /// A task of bc3-envs, built natively (no Python in the loop).
+    Native {
+        /// Directory of the model XMLs.
+        assets: PathBuf,
+    },
+    /// Python Gymnasium envs: one to train on, one to evaluate on.
+    Python { env: Py<PyAny>, eval_env: Py<PyAny> },
+    /// None (a model loaded without an env): `predict` only.
+    Detached,
+}
+
+/// Everything a learner holds between calls.
+struct LearnerState {
+    run: RunConfig,
+    run_dir: Option<PathBuf>,
+    agent: Box<dyn Agent>,
+    source: EnvSource,
+    device: String,
+    threads: usize,
+    obs_dim: usize,
+    action_space: BoxSpace,
+    /// Env steps trained so far (from the run directory's checkpoint or the last `learn`).
+    steps: u64,
+}
+
+/// An agent with its run: `learn`, `predict`, `save`, `load`.
+#[pyclass(module = "bc3._bc3")]
+pub struct Learner {
+    state: Mutex<LearnerState>,
+}
+
+/// A Python `ValueError` from any displayable error.
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// A Python `RuntimeError` from an error chain.
+fn runtime_error(e: &anyhow::Error) -> PyErr {
+    PyRuntimeError::new_err(format!("{e:#}"))
+}
+
+impl Learner {
+    fn lock(&self) -> MutexGuard<'_, LearnerState> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// The env's dimensions and id, checking a Python env's spaces.
+fn dimensions(source: &EnvSource, run: &RunConfig) -> PyResult<(usize, BoxSpace, Option<String>)> {
+    Python::attach(|py| match source {
+        EnvSource::Native { assets } => {
+            let env = make(&run.env, &native_options(assets)).map_err(value_error)?;
+            Ok((env.observation_space().dim(), env.action_space().clone(), None))
+        }
+        EnvSource::Python { env, .. } => {
+            let env = PyEnv::new(env.bind(py), ErrorSlot::default())?;
+            Ok((
+                env.observation_space().dim(),
+                env.action_space().clone(),
+                Some(env.id().to_owned()),
+            ))
+        }
+        EnvSource::Detached => Err(PyValueError::new_err("no env")),
+    })
+}
+
+fn native_options(assets: &Path) -> EnvOptions {
+    EnvOptions {
+        assets_dir: Some(assets.to_owned()),
+        max_episode_steps: None,
+    }
+}
+
+/// Refuses what a Python env cannot do.
+fn check_python_env_config(run: &RunConfig) -> PyResult<()> {
+    if run.trainer.bias_every > 0 || run.trainer.keep_states {
+        return Err(PyValueError::new_err(
+            "trainer.bias_every / trainer.keep_states need simulator snapshots, which a Python env cannot give: \
+             measure the bias on a task of bc3-envs (pass its name as env), or set trainer.bias_every = 0",
+        ));
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl Learner {
+    /// A learner for the resolved config `config_toml`, writing into `run_dir`. `env` is a
+    /// Python Gymnasium env (with `eval_env` to evaluate on), or `None` for the config's task,
+    /// built natively from `assets_dir`. A run directory holding a checkpoint is picked up:
+    /// the agent starts from it, and `learn` continues it.
+    #[new]
+    #[pyo3(signature = (config_toml, run_dir, env=None, eval_env=None, assets_dir=None, device="flex", threads=0))]
+    fn new(
+        config_toml: &str,
+        run_dir: PathBuf,
+        env: Option<Py<PyAny>>,
+        eval_env: Option<Py<PyAny>>,
+        assets_dir: Option<PathBuf>,
+        device: &str,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let mut run: RunConfig = toml::from_str(config_toml).map_err(value_error)?;
+        let source = match (env, eval_env, assets_dir) {
+            (Some(env), Some(eval_env), _) => EnvSource::Python { env, eval_env },
+            (Some(env), None, _) => {
+                let eval_env = Python::attach(|py| env.clone_ref(py));
+                EnvSource::Python { env, eval_env }
+            }
+            (None, _, Some(assets)) => EnvSource::Native { assets },
+            (None, _, None) => return Err(PyValueError::new_err("give env, or assets_dir for a native task")),
+        };
+        let (obs_dim, action_space, python_id) = dimensions(&source, &run)?;
+        if let Some(id) = python_id {
+            run.env = id;
+            check_python_env_config(&run)?;
+        }
+        run.validate().map_err(PyValueError::new_err)?;
+        let dev = device_by_name(device).map_err(value_error)?;
+        let mut agent = AgentBuilder::new(run.agent.clone())
+            .build(obs_dim, &action_space, run.trainer.seed, &dev)
+            .map_err(value_error)?;
+        let dir = RunDir::new(&run_dir);
+        let mut steps = 0;
+        if dir.has_checkpoint() {
+            let checkpoint = Checkpoint::load(&dir.checkpoint()).map_err(value_error)?;
+            agent.load_state(&checkpoint.agent).map_err(|e| {
+                PyValueError::new_err(format!(
+                    "{} holds another run ({e}): pass another out= or name=, or delete it",
+                    run_dir.display()
+                ))
+            })?;
+            steps = checkpoint.state.step;
+        }
+        Ok(Self {
+            state: Mutex::new(LearnerState {
+                run,
+                run_dir: Some(run_dir),
+                agent,
+                source,
+                device: device.to_owned(),
+                threads,
+                obs_dim,
+                action_space,
+                steps,
+            }),
+        })
+    }
+
+    /// Trains until the run has `total_steps` env steps (a run directory holding a checkpoint
+    /// continues from it). Returns `{steps, updates, final_eval, run_dir}`.
+    #[pyo3(signature = (total_steps, progress_bar=true, rerun="save"))]
+    fn learn<'py>(
+        &self,
+        py: Python<'py>,
+        total_steps: u64,
+        progress_bar: bool,
+        rerun: &str,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let mut guard = self.lock();
+        let state = &mut *guard;
+        let run_dir = state
+            .run_dir
+            .clone()
+            .ok_or_else(|| PyValueError::new_err("this agent has no run directory"))?;
+        let rerun: RerunMode = rerun.parse().map_err(PyValueError::new_err)?;
+        let mut run = state.run.clone();
+        run.trainer.total_steps = total_steps;
+        run.validate().map_err(PyValueError::new_err)?;
+        std::fs::create_dir_all(run_dir.join("checkpoints"))
+            .map_err(|e| PyRuntimeError::new_err(format!("creating {}: {e}", run_dir.display())))?;
+        let _lock = RunLock::acquire(&run_dir).map_err(|e| runtime_error(&e))?;
+        let dir = RunDir::new(&run_dir);
+        let resume = dir.has_checkpoint();
+        let toml = toml::to_string_pretty(&run).map_err(value_error)?;
+        write_atomic(&dir.config(), toml.as_bytes()).map_err(value_error)?;
+        let device = device_by_name(&state.device).map_err(value_error)?;
+        let errors = ErrorSlot::default();
+        let (mut env, mut eval_env): (Box<dyn Env>, Box<dyn Env>) = match &state.source {
+            EnvSource::Native { assets } => {
+                let options = native_options(assets);
+                (
+                    make(&run.env, &options).map_err(value_error)?,
+                    make(&run.env, &options).map_err(value_error)?,
+                )
+            }
+            EnvSource::Python { env, eval_env } => (
+                Box::new(PyEnv::new(env.bind(py), errors.clone())?),
+                Box::new(PyEnv::new(eval_env.bind(py), errors.clone())?),
+            ),
+            EnvSource::Detached => {
+                return Err(PyValueError::new_err(
+                    "this agent was loaded without an env: pass env= to bc3.Agent.load to train it",
+                ));
+            }
+        };
+        let env_factory: Option<bc3_bench::session::EnvFactory> = match &state.source {
+            EnvSource::Native { assets } => {
+                let (id, options) = (run.env.clone(), native_options(assets));
+                Some(Box::new(move || make(&id, &options).map_err(|e| e.to_string())))
+            }
+            _ => None,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let options = SessionOptions {
+            resume,
+            rerun,
+            progress: progress_bar,
+            metrics_every: bc3_agents::Trainer::default_metrics_every(&device),
+            stop: Arc::clone(&stop),
+            env_factory,
+        };
+        let threads = state.threads;
+        let agent = state.agent.as_mut();
+        let (outcome, signal) = std::thread::scope(|scope| {
+            let worker = scope.spawn(|| {
+                with_threads(threads, || {
+                    train_session(&dir, &run, agent, env.as_mut(), eval_env.as_mut(), options)
+                })
+            });
+            let mut signal: Option<PyErr> = None;
+            while !worker.is_finished() {
+                py.detach(|| std::thread::sleep(Duration::from_millis(20)));
+                if signal.is_none()
+                    && let Err(e) = py.check_signals()
+                {
+                    stop.store(true, Ordering::SeqCst);
+                    signal = Some(e);
+                }
+            }
+            let outcome = worker
+                .join()
+                .unwrap_or_else(|_| Err(anyhow::anyhow!("the training thread panicked")));
+            (outcome, signal)
+        });
+        drop(env);
+        drop(eval_env);
+        let outcome = match outcome {
+            Ok(outcome) => outcome,
+            Err(e) => {
+                // The env's own exception first (with its traceback), then a signal's.
+                if let Some(err) = errors.take() {
+                    return Err(err);
+                }
+                if e.downcast_ref::<Stopped>().is_some()
+                    && let Some(signal) = signal
+                {
+                    state.steps = Checkpoint::load(&dir.checkpoint()).map_or(state.steps, |c| c.state.step);
+                    return Err(signal);
+                }
+                if let Some(TrainError::Env { .. }) = e.downcast_ref::<TrainError>() {
+                    return Err(runtime_error(&e));
+                }
+                return Err(runtime_error(&e));
+            }
+        };
+        // A signal that came after the last step: the run is complete, raise it anyway.
+        if let Some(signal) = signal {
+            return Err(signal);
+        }
+        state.run = run;
+        state.steps = outcome.summary.steps;
+        let out = PyDict::new(py);
+        out.set_item("steps", outcome.summary.steps)?;
+        out.set_item("updates", outcome.summary.updates)?;
+        out.set_item("final_eval", outcome.final_eval)?;
+        out.set_item("evaluations", outcome.summary.evaluations.clone())?;
+        out.set_item("run_dir", run_dir)?;
+        out.set_item("recording", outcome.recording)?;
+        Ok(out)
+    }
+
+    /// Actions for `obs`, `[n, obs_dim]` float64 -> `[n, act_dim]` float32, within the action
+    /// bounds: the policy's mean (`deterministic`) or a sample from it.
+    #[pyo3(signature = (obs, deterministic=true))]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f64>,
+        deterministic: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let mut state = self.lock();
+        let shape = obs.shape().to_vec();
+        if shape[1] != state.obs_dim {
+            return Err(PyValueError::new_err(format!(
+                "predict: observations have {} values, the agent was trained on {}",
+                shape[1], state.obs_dim
+            )));
+        }
+        let rows = obs.as_array();
+        let mut actions = Vec::with_capacity(shape[0] * state.action_space.dim());
+        for row in rows.rows() {
+            let row: Vec<f64> = row.to_vec();
+            if let Some(v) = row.iter().find(|v| !v.is_finite()) {
+                return Err(PyValueError::new_err(format!("predict: the observation holds {v}")));
+            }
+            actions.extend(state.agent.act(&row, !deterministic));
+        }
+        let act_dim = state.action_space.dim();
+        Ok(PyArray1::from_vec(py, actions).reshape([shape[0], act_dim])?.into_any())
+    }
+
+    /// Writes the agent (config, spaces, weights, optimiser and RNG state; no replay buffer)
+    /// to `path` atomically.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        let state = self.lock();
+        SavedModel {
+            run: state.run.clone(),
+            obs_dim: state.obs_dim,
+            action_space: state.action_space.clone(),
+            agent: state.agent.save_state(),
+        }
+        .save(&path)
+        .map_err(value_error)
+    }
+
+    /// A learner from a file [`Learner::save`] wrote. With an env (Python, or `None` with
+    /// `assets_dir` for the saved task) it can train again, into `run_dir`.
+    #[staticmethod]
+    #[pyo3(signature = (path, run_dir=None, env=None, eval_env=None, assets_dir=None, device="flex", threads=0))]
+    fn load(
+        path: PathBuf,
+        run_dir: Option<PathBuf>,
+        env: Option<Py<PyAny>>,
+        eval_env: Option<Py<PyAny>>,
+        assets_dir: Option<PathBuf>,
+        device: &str,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let model = SavedModel::load(&path).map_err(value_error)?;
+        let mut run = model.run;
+        let source = match (env, eval_env, assets_dir) {
+            (Some(env), Some(eval_env), _) => EnvSource::Python { env, eval_env },
+            (Some(env), None, _) => {
+                let eval_env = Python::attach(|py| env.clone_ref(py));
+                EnvSource::Python { env, eval_env }
+            }
+            (None, _, Some(assets)) => EnvSource::Native { assets },
+            (None, _, None) => EnvSource::Detached,
+        };
+        if !matches!(source, EnvSource::Detached) {
+            let (obs_dim, space, python_id) = dimensions(&source, &run)?;
+            if obs_dim != model.obs_dim || space != model.action_space {
+                return Err(PyValueError::new_err(format!(
+                    "{}: the model was trained on observations of {} values and actions in {:?}..{:?}; \
+                     this env has {obs_dim} and {:?}..{:?}",
+                    path.display(),
+                    model.obs_dim,
+                    model.action_space.low,
+                    model.action_space.high,
+                    space.low,
+                    space.high
+                )));
+            }
+            if let Some(id) = python_id {
+                run.env = id;
+                check_python_env_config(&run)?;
+            }
+        }
+        let dev = device_by_name(device).map_err(value_error)?;
+        let mut agent = AgentBuilder::new(run.agent.clone())
+            .build(model.obs_dim, &model.action_space, run.trainer.seed, &dev)
+            .map_err(value_error)?;
+        agent
+            .load_state(&model.agent)
+            .map_err(|e| PyValueError::new_err(format!("{}: {e}", path.display())))?;
+        Ok(Self {
+            state: Mutex::new(LearnerState {
+                run,
+                run_dir,
+                agent,
+                source,
+                device: device.to_owned(),
+                threads,
+                obs_dim: model.obs_dim,
+                action_space: model.action_space,
+                steps: 0,
+            }),
+        })
+    }
+
+    /// Env steps trained so far.
+    #[getter]
+    fn num_timesteps(&self) -> u64 {
+        self.lock().steps
+    }
+
+    /// The resolved run config, as TOML.
+    #[getter]
+    fn config_toml(&self) -> PyResult<String> {
+        toml::to_string_pretty(&self.lock().run).map_err(value_error)
+    }
+
+    /// The run directory, if any.
+    #[getter]
+    fn run_dir(&self) -> Option<PathBuf> {
+        self.lock().run_dir.clone()
+    }
+
+    /// Gradient updates done.
+    #[getter]
+    fn updates(&self) -> u64 {
+        self.lock().agent.updates()
+    }
+}
