@@ -242,7 +242,12 @@ impl Learner {
         let (outcome, signal) = std::thread::scope(|scope| {
             let worker = scope.spawn(|| {
                 with_threads(threads, || {
-                    train_session(&dir, &run, agent, env.as_mut(), eval_env.as_mut(), options)
+                    // The training thread keeps one Python thread state for the whole session
+                    // (attached once, then detached): each env call then only takes the GIL,
+                    // instead of creating and destroying a thread state per call (~20 us).
+                    Python::attach(|py| {
+                        py.detach(|| train_session(&dir, &run, agent, env.as_mut(), eval_env.as_mut(), options))
+                    })
                 })
             });
             let mut signal: Option<PyErr> = None;

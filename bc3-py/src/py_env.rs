@@ -104,7 +104,7 @@ impl PyEnv {
                     describe(&out)
                 ))
             })?;
-            observation(&tuple.get_item(0)?, &self.obs_space, &self.id, "reset()")
+            observation(&tuple.get_item(0)?, &self.obs_space, &self.id, &"reset()")
         })
     }
 
@@ -117,7 +117,7 @@ impl PyEnv {
                 PyArray1::from_slice(py, action).into_any()
             };
             let out = self.env.bind(py).call_method1("step", (array,))?;
-            let at = format!("step() at env step {}", self.steps);
+            let at = StepAt(self.steps);
             let tuple = out.cast::<PyTuple>().map_err(|_| {
                 PyTypeError::new_err(format!(
                     "{}: {at} must return (obs, reward, terminated, truncated, info), it returned {}",
@@ -291,7 +291,7 @@ fn box_space(space: &Bound<'_, PyAny>, id: &str, what: &str) -> PyResult<BoxSpac
 }
 
 /// An observation as float64 values, refusing a wrong shape or dtype and NaN or inf.
-fn observation(obs: &Bound<'_, PyAny>, space: &BoxSpace, id: &str, at: &str) -> PyResult<Vec<f64>> {
+fn observation(obs: &Bound<'_, PyAny>, space: &BoxSpace, id: &str, at: &dyn std::fmt::Display) -> PyResult<Vec<f64>> {
     let values: Vec<f64> = if let Ok(a) = obs.cast::<PyArray1<f64>>() {
         let a = a.readonly();
         match a.as_slice() {
@@ -339,10 +339,19 @@ fn observation(obs: &Bound<'_, PyAny>, space: &BoxSpace, id: &str, at: &str) -> 
 }
 
 /// The error for an observation of the wrong shape.
-fn shape_error(id: &str, at: &str, got: &[usize], dim: usize) -> PyErr {
+fn shape_error(id: &str, at: &dyn std::fmt::Display, got: &[usize], dim: usize) -> PyErr {
     PyValueError::new_err(format!(
         "{id}: {at} returned an observation of shape {got:?}, the observation space says ({dim},)"
     ))
+}
+
+/// "step() at env step N" for error messages, formatted only when one is raised.
+struct StepAt(u64);
+
+impl std::fmt::Display for StepAt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "step() at env step {}", self.0)
+    }
 }
 
 /// A short description of a returned value for error messages: its type and repr.
