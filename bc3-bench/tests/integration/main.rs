@@ -8,6 +8,7 @@ mod common;
 mod experiments_cli;
 mod export_cli;
 mod preemption;
+mod readme_commands;
 mod replay_cli;
 mod slurm;
 mod train_cli;
