@@ -17,11 +17,6 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh" --rerun
 cd "$root"
-# pyo3 (bc3-py) reads the interpreter named here at build time: the Python stage's venv, so
-# that the CPU build and the package build agree (scripts/test_python.sh makes the venv again).
-py_venv="$(realpath -m "$root/.deps")/py-test-venv"
-[ -x "$py_venv/bin/python" ] || python3 -m venv "$py_venv"
-export PYO3_PYTHON="$py_venv/bin/python"
 cargo fmt --all -- --check
 # Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe),
 # on the CPU build's sources (code behind the GPU features is type-checked by stage 2's build).
@@ -46,7 +41,9 @@ else
   echo "test.sh: no local SLURM (see the message above); the SLURM test will skip" >&2
 fi
 echo "test.sh: stage 1 of 3, the CPU build" >&2
-cargo test --release --workspace "$@"
+# Without bc3-py, which has no Rust tests: maturin builds it in the Python stage with its own
+# pyo3 configuration (PYO3_CONFIG_FILE), and building it here too would rebuild pyo3 in each.
+cargo test --release --workspace --exclude bc3-py "$@"
 if [ "$#" -gt 0 ] && [ "${BC3_GPU_TESTS:-0}" != 1 ]; then
   echo "test.sh: filtered run: Python and GPU stages skipped (BC3_GPU_TESTS=1 runs them)" >&2
   exit 0

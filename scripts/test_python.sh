@@ -13,9 +13,6 @@ say() { printf 'test_python.sh: %s\n' "$*" >&2; }
 started=$(date +%s)
 rm -rf "$venv"
 python3 -m venv "$venv" || { say "python3 -m venv failed: install venv support (Debian: apt-get install python3-venv)"; exit 1; }
-# The extension's build reads the interpreter from PYO3_PYTHON: the same path the CPU stage
-# used (scripts/test.sh exports it), so pyo3's crates are not rebuilt between the two.
-export PYO3_PYTHON="$venv/bin/python"
 say "pip install ./bc3-py[test] (builds the extension)"
 "$venv/bin/python" -m pip install --disable-pip-version-check --quiet "$root/bc3-py[test]"
 installed=$(date +%s)

@@ -125,8 +125,9 @@ fn the_parser_reads_cargo_tree_lines() {
 
 #[test]
 fn cpu_test_and_gpu_builds_share_their_common_crates() {
-    let cpu = feature_sets(&["-e", "normal,build"]);
-    let test = feature_sets(&["-e", "normal,build,dev"]);
+    // scripts/test.sh's CPU stage leaves bc3-py out (maturin builds it in the Python stage).
+    let cpu = feature_sets(&["--exclude", "bc3-py", "-e", "normal,build"]);
+    let test = feature_sets(&["--exclude", "bc3-py", "-e", "normal,build,dev"]);
     // The GPU stage's own command line (scripts/test.sh): without the NdArray backend.
     let gpu = feature_sets(&[
         "-e",
