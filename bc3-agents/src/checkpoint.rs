@@ -266,13 +266,7 @@ impl Checkpoint {
             path: path.to_owned(),
             reason: format!("unencodable state: {e}"),
         })?;
-        bc3_core::write_atomic_with(path, |f| {
-            f.write_all(MAGIC)?;
-            f.write_all(&(payload.len() as u64).to_le_bytes())?;
-            f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
-            f.write_all(&payload)
-        })
-        .map_err(|e| CheckpointError::Io {
+        write_sealed(path, MAGIC, &payload).map_err(|e| CheckpointError::Io {
             path: e.path,
             source: e.source,
         })
@@ -295,21 +289,63 @@ impl Checkpoint {
                 old + 1
             )));
         }
-        if bytes.len() < 20 || &bytes[..8] != MAGIC {
-            return Err(corrupt("no bc3 checkpoint header".into()));
-        }
-        let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
-        let crc = u32::from_le_bytes(bytes[16..20].try_into().expect("4 bytes"));
-        let payload = &bytes[20..];
-        if payload.len() != len {
-            return Err(corrupt(format!(
-                "{} payload bytes, header says {len} (truncated?)",
-                payload.len()
-            )));
-        }
-        if crc32fast::hash(payload) != crc {
-            return Err(corrupt("checksum mismatch".into()));
-        }
+        let payload = unseal(&bytes, MAGIC).map_err(|e| match e {
+            SealError::Header => corrupt("no bc3 checkpoint header".into()),
+            other => corrupt(other.to_string()),
+        })?;
         rmp_serde::from_slice(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))
     }
+}
+
+/// Why [`unseal`] refused a file's bytes.
+#[derive(Debug, thiserror::Error)]
+pub enum SealError {
+    /// Not the expected magic (another kind of file) or shorter than the header.
+    #[error("no bc3 header of this kind")]
+    Header,
+    /// The payload is not as long as the header says.
+    #[error("{got} payload bytes, header says {want} (truncated?)")]
+    Length {
+        /// Bytes found after the header.
+        got: usize,
+        /// Bytes the header announces.
+        want: usize,
+    },
+    /// The payload's CRC-32 differs from the header's.
+    #[error("checksum mismatch")]
+    Checksum,
+}
+
+/// Writes `magic` (8 bytes), the payload's length (u64 LE) and CRC-32 (u32 LE), then the
+/// payload, atomically ([`bc3_core::write_atomic_with`]): the framing of checkpoints and of the
+/// Python package's saved models, so that a truncated or damaged file is recognised.
+pub fn write_sealed(path: &Path, magic: &[u8; 8], payload: &[u8]) -> Result<(), bc3_core::WriteError> {
+    bc3_core::write_atomic_with(path, |f| {
+        f.write_all(magic)?;
+        f.write_all(&(payload.len() as u64).to_le_bytes())?;
+        f.write_all(&crc32fast::hash(payload).to_le_bytes())?;
+        f.write_all(payload)
+    })
+}
+
+/// The payload of bytes [`write_sealed`] wrote with `magic`, verified.
+pub fn unseal<'a>(bytes: &'a [u8], magic: &[u8; 8]) -> Result<&'a [u8], SealError> {
+    if bytes.len() < 20 || &bytes[..8] != magic {
+        return Err(SealError::Header);
+    }
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&bytes[8..16]);
+    let mut crc = [0u8; 4];
+    crc.copy_from_slice(&bytes[16..20]);
+    let (want, payload) = (u64::from_le_bytes(len) as usize, &bytes[20..]);
+    if payload.len() != want {
+        return Err(SealError::Length {
+            got: payload.len(),
+            want,
+        });
+    }
+    if crc32fast::hash(payload) != u32::from_le_bytes(crc) {
+        return Err(SealError::Checksum);
+    }
+    Ok(payload)
 }

@@ -37,6 +37,22 @@ enum EnvSource {
     Detached,
 }
 
+impl EnvSource {
+    /// A Python env (evaluated on `eval_env`, else on the same object), else the native task
+    /// read from `assets`, else none.
+    fn new(env: Option<Py<PyAny>>, eval_env: Option<Py<PyAny>>, assets: Option<PathBuf>) -> Self {
+        match (env, eval_env, assets) {
+            (Some(env), Some(eval_env), _) => Self::Python { env, eval_env },
+            (Some(env), None, _) => {
+                let eval_env = Python::attach(|py| env.clone_ref(py));
+                Self::Python { env, eval_env }
+            }
+            (None, _, Some(assets)) => Self::Native { assets },
+            (None, _, None) => Self::Detached,
+        }
+    }
+}
+
 /// Everything a learner holds between calls.
 struct LearnerState {
     run: RunConfig,
@@ -128,15 +144,10 @@ impl Learner {
         threads: usize,
     ) -> PyResult<Self> {
         let mut run: RunConfig = toml::from_str(config_toml).map_err(value_error)?;
-        let source = match (env, eval_env, assets_dir) {
-            (Some(env), Some(eval_env), _) => EnvSource::Python { env, eval_env },
-            (Some(env), None, _) => {
-                let eval_env = Python::attach(|py| env.clone_ref(py));
-                EnvSource::Python { env, eval_env }
-            }
-            (None, _, Some(assets)) => EnvSource::Native { assets },
-            (None, _, None) => return Err(PyValueError::new_err("give env, or assets_dir for a native task")),
-        };
+        let source = EnvSource::new(env, eval_env, assets_dir);
+        if matches!(source, EnvSource::Detached) {
+            return Err(PyValueError::new_err("give env, or assets_dir for a native task"));
+        }
         let (obs_dim, action_space, python_id) = dimensions(&source, &run)?;
         if let Some(id) = python_id {
             run.env = id;
@@ -361,15 +372,7 @@ impl Learner {
     ) -> PyResult<Self> {
         let model = SavedModel::load(&path).map_err(value_error)?;
         let mut run = model.run;
-        let source = match (env, eval_env, assets_dir) {
-            (Some(env), Some(eval_env), _) => EnvSource::Python { env, eval_env },
-            (Some(env), None, _) => {
-                let eval_env = Python::attach(|py| env.clone_ref(py));
-                EnvSource::Python { env, eval_env }
-            }
-            (None, _, Some(assets)) => EnvSource::Native { assets },
-            (None, _, None) => EnvSource::Detached,
-        };
+        let source = EnvSource::new(env, eval_env, assets_dir);
         if !matches!(source, EnvSource::Detached) {
             let (obs_dim, space, python_id) = dimensions(&source, &run)?;
             if obs_dim != model.obs_dim || space != model.action_space {

@@ -2,10 +2,9 @@
 //! SB3's `save` leaves the buffer out): the resolved run config, the spaces it was built for and
 //! the agent's state, in one checksummed file written atomically.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use bc3_agents::{AgentState, RunConfig};
+use bc3_agents::{AgentState, RunConfig, unseal, write_sealed};
 use bc3_core::BoxSpace;
 use serde::{Deserialize, Serialize};
 
@@ -53,13 +52,7 @@ impl SavedModel {
             path: path.to_owned(),
             reason: format!("unencodable: {e}"),
         })?;
-        bc3_core::write_atomic_with(path, |f| {
-            f.write_all(MAGIC)?;
-            f.write_all(&(payload.len() as u64).to_le_bytes())?;
-            f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
-            f.write_all(&payload)
-        })
-        .map_err(|e| ModelFileError::Io {
+        write_sealed(path, MAGIC, &payload).map_err(|e| ModelFileError::Io {
             path: e.path,
             source: e.source,
         })
@@ -71,22 +64,11 @@ impl SavedModel {
             path: path.to_owned(),
             source,
         })?;
-        let corrupt = |reason: &str| ModelFileError::Corrupt {
+        let corrupt = |reason: String| ModelFileError::Corrupt {
             path: path.to_owned(),
-            reason: reason.to_owned(),
+            reason,
         };
-        if bytes.len() < 20 || &bytes[..8] != MAGIC {
-            return Err(corrupt("no bc3 model header"));
-        }
-        let len = u64::from_le_bytes(bytes[8..16].try_into().map_err(|_| corrupt("short header"))?) as usize;
-        let crc = u32::from_le_bytes(bytes[16..20].try_into().map_err(|_| corrupt("short header"))?);
-        let payload = &bytes[20..];
-        if payload.len() != len {
-            return Err(corrupt("truncated"));
-        }
-        if crc32fast::hash(payload) != crc {
-            return Err(corrupt("checksum mismatch"));
-        }
-        rmp_serde::from_slice(payload).map_err(|e| corrupt(&format!("undecodable: {e}")))
+        let payload = unseal(&bytes, MAGIC).map_err(|e| corrupt(e.to_string()))?;
+        rmp_serde::from_slice(payload).map_err(|e| corrupt(format!("undecodable: {e}")))
     }
 }

@@ -63,6 +63,10 @@ def test_native_task_and_cli_resume(out):
                             "--rerun", "off"], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         assert "800 steps" in r.stdout
+        r = subprocess.run([cli, "plot", str(d.parent), "--out", str(out / "figure")],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert (out / "figure.png").is_file() and (out / "figure.md").is_file()
 
 
 def test_save_load_predicts_identically(out, tmp_path):
@@ -79,6 +83,11 @@ def test_save_load_predicts_identically(out, tmp_path):
     np.testing.assert_array_equal(got, want)
     one, _ = loaded.predict(obs[0])
     np.testing.assert_array_equal(one, want[0])
+    # A damaged file is refused, naming it.
+    broken = tmp_path / "broken.bc3model"
+    broken.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(ValueError, match="broken.bc3model is not an intact bc3 model file.*truncated"):
+        bc3.Agent.load(broken)
     # With an env the loaded agent trains again.
     trained = bc3.Agent.load(path, env=env, out=tmp_path / "again").learn(300, progress_bar=False)
     assert trained.num_timesteps == 300

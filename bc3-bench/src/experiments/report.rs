@@ -374,6 +374,12 @@ const ENSEMBLE_KEYS: [&str; 5] = ["name", "members", "bagging", "target_rule", "
 /// Whether two groups differ only in the critic ensemble (same hyperparameters and schedule
 /// otherwise): a gap between them is the ensemble's.
 fn controlled(a: &[&RunResults], b: &[&RunResults]) -> bool {
+    same_but_ensemble(a, b, &["seed"])
+}
+
+/// Whether two groups run the same task with the same agent but for [`ENSEMBLE_KEYS`], and the
+/// same `[trainer]` but for `trainer_keys`.
+fn same_but_ensemble(a: &[&RunResults], b: &[&RunResults], trainer_keys: &[&str]) -> bool {
     let strip = |t: &toml::Table, keys: &[&str]| -> toml::Table {
         t.iter()
             .filter(|(k, _)| !keys.contains(&k.as_str()))
@@ -384,7 +390,7 @@ fn controlled(a: &[&RunResults], b: &[&RunResults]) -> bool {
         (Some(x), Some(y)) => {
             x.env == y.env
                 && strip(&x.agent, &ENSEMBLE_KEYS) == strip(&y.agent, &ENSEMBLE_KEYS)
-                && strip(&x.trainer, &["seed"]) == strip(&y.trainer, &["seed"])
+                && strip(&x.trainer, trainer_keys) == strip(&y.trainer, trainer_keys)
         }
         _ => false,
     }
@@ -763,6 +769,150 @@ fn section(
     Ok((envs.join(", "), claims))
 }
 
+/// Whether `b` is an ablation of `a`: the same task, agent and schedule but for the critic
+/// ensemble and the run's length (an ablation may stop earlier; it is compared at a common step).
+fn ablation_of(a: &[&RunResults], b: &[&RunResults]) -> bool {
+    same_but_ensemble(a, b, &["seed", "total_steps", "checkpoint_every"])
+}
+
+/// `members` and `bagging` of a group's config (`?` where absent).
+fn ensemble_of(rs: &[&RunResults]) -> (i64, String) {
+    let agent = rs.first().map(|r| &r.agent);
+    let members = agent
+        .and_then(|a| a.get("members"))
+        .and_then(|v| v.as_integer())
+        .unwrap_or(0);
+    let bagging = agent
+        .and_then(|a| a.get("bagging"))
+        .and_then(|v| v.as_str())
+        .unwrap_or("?")
+        .to_owned();
+    (members, bagging)
+}
+
+/// Figures 4 and 5 across experiments: every BC3-role group that is an ablation of the `bc3`
+/// group on its task (other `members` or `bagging`, from any experiment), compared with `bc3`
+/// at the last evaluation step they all reached (the `bc3` cells are read there even when they
+/// ran longer), with the across-critic std (ddof 1) of the bias measurement at that step.
+fn ablation_section(md: &mut String, experiments: &[Vec<RunResults>]) {
+    let finished: Vec<&RunResults> = experiments
+        .iter()
+        .flatten()
+        .filter(|r| r.code_path != "unfinished" && role(&r.agent) == Role::Bc3)
+        .collect();
+    let mut envs: Vec<&str> = finished.iter().map(|r| r.env.as_str()).collect();
+    envs.sort();
+    envs.dedup();
+    for env in envs {
+        let mut groups: BTreeMap<String, Vec<&RunResults>> = BTreeMap::new();
+        for r in finished.iter().filter(|r| r.env == env) {
+            groups.entry(r.algo.clone()).or_default().push(r);
+        }
+        let Some(reference) = groups.get("bc3").cloned() else {
+            continue;
+        };
+        let ablations: Vec<(String, Vec<&RunResults>)> = groups
+            .iter()
+            .filter(|(name, rs)| {
+                name.as_str() != "bc3" && ensemble_of(rs) != ensemble_of(&reference) && ablation_of(&reference, rs)
+            })
+            .map(|(n, rs)| (n.clone(), rs.clone()))
+            .collect();
+        if ablations.is_empty() {
+            continue;
+        }
+        let mut all = vec![("bc3".to_owned(), reference.clone())];
+        all.extend(ablations.iter().cloned());
+        let Some(step) = common_eval_step(&all) else {
+            continue;
+        };
+        let (ref_k, ref_bagging) = ensemble_of(&reference);
+        let returns = |rs: &[&RunResults]| -> Vec<f64> { rs.iter().filter_map(|r| return_at(r, step)).collect() };
+        let spread = |rs: &[&RunResults]| at_step(rs, step, member_std_ddof1);
+        let _ = writeln!(
+            md,
+            "## Figures 4 and 5 across experiments ({env}, at env step {step})\n\n\
+             BC3 (K = {ref_k}, bagging {ref_bagging}) against its ablations, every cell read at the \
+             last evaluation step all reached; the ablations differ from it only in the critic \
+             ensemble (and stop earlier). Critic std: the std of Q across the K critics (ddof 1), \
+             mean over the bias measurement's pairs at that step.\n"
+        );
+        md.push_str("| cells | K | bagging | seeds | return | critic std (ddof 1) |\n|---|---|---|---|---|---|\n");
+        for (name, rs) in &all {
+            let (k, bagging) = ensemble_of(rs);
+            let _ = writeln!(
+                md,
+                "| {name} | {k} | {bagging} | {} | {} | {} |",
+                rs.len(),
+                fmt_values(&returns(rs), 1),
+                fmt_values(&spread(rs), 2)
+            );
+        }
+        md.push('\n');
+        let diff = |a: &[f64], b: &[f64], digits: usize| -> String {
+            match diff_ci(a, b) {
+                Some((m, h)) => format!("{m:+.digits$} ± {h:.digits$} (n = {} and {})", a.len(), b.len()),
+                None => format!("n = {} and {}", a.len(), b.len()),
+            }
+        };
+        let (ref_ret, ref_std) = (returns(&reference), spread(&reference));
+        let random_init = ablations
+            .iter()
+            .find(|(_, rs)| ensemble_of(rs) == (ref_k, "shared".to_owned()) && ref_bagging != "shared");
+        if let Some((name, rs)) = random_init {
+            let (ret, std) = (returns(rs), spread(rs));
+            let _ = writeln!(
+                md,
+                "Claims of the paper's Figure 4 (bc3 against {name}, random initialisation alone):\n\n\
+                 - Bagging plus random initialisation learns better than random initialisation \
+                 alone (return, bc3 - {name}): {} → **{}**\n\
+                 - Bagging adds diversity between the critics (critic std, bc3 - {name}; the \
+                 mechanism): {} → **{}**\n",
+                diff(&ref_ret, &ret, 1),
+                diff_verdict(&ref_ret, &ret),
+                diff(&ref_std, &std, 2),
+                diff_verdict(&ref_std, &std),
+            );
+        }
+        let mut sizes: Vec<(i64, Vec<f64>)> = ablations
+            .iter()
+            .filter(|(_, rs)| ensemble_of(rs).1 == ref_bagging && ensemble_of(rs).0 != ref_k)
+            .map(|(_, rs)| (ensemble_of(rs).0, returns(rs)))
+            .collect();
+        if !sizes.is_empty() {
+            sizes.push((ref_k, ref_ret.clone()));
+            sizes.sort_by_key(|(k, _)| *k);
+            md.push_str("Claims of the paper's Figure 5 (the ensemble size K, return):\n\n");
+            for pair in sizes.windows(2) {
+                let ((a, ra), (b, rb)) = (&pair[0], &pair[1]);
+                let _ = writeln!(
+                    md,
+                    "- K = {b} learns better than K = {a} (K{b} - K{a}): {} → **{}**",
+                    diff(rb, ra, 1),
+                    diff_verdict(rb, ra)
+                );
+            }
+            // "Saturates at about 5": more than 5 critics do not learn better than 5.
+            let smaller = sizes.iter().filter(|(k, _)| *k < ref_k).map(|(_, r)| r).next_back();
+            let larger = sizes.iter().find(|(k, _)| *k > ref_k).map(|(_, r)| r);
+            if let (Some(smaller), Some(larger)) = (smaller, larger) {
+                let gain = diff_verdict(&ref_ret, smaller);
+                let beyond = diff_verdict(larger, &ref_ret);
+                let v = match (gain, beyond) {
+                    ("agrees", "disagrees" | "too short to tell (the 95% CI includes 0)") => {
+                        "agrees (K = 5 beats the smaller K, the larger K does not beat K = 5)"
+                    }
+                    (_, "agrees") => "disagrees (the larger K learns better than K = 5)",
+                    ("disagrees", _) => "disagrees (the smaller K learns better than K = 5)",
+                    _ => "too short to tell",
+                };
+                let _ = writeln!(md, "- Gains saturate at about K = 5: **{v}**");
+            }
+            md.push('\n');
+        }
+    }
+}
+
 /// Which matrix-product code path ran each cell, flagged where the experiment's cells differ:
 /// runs on different code paths round differently, so they are not one run at another seed.
 fn provenance_line(runs: &[RunResults]) -> String {
@@ -1034,6 +1184,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
     );
     let mut across = Vec::new();
+    let mut all_runs = Vec::new();
     for dir in &experiments {
         let name = dir
             .file_name()
@@ -1049,8 +1200,10 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             .map(|r| (format!("{}-s{}", r.algo, r.seed), r.code_path.clone()))
             .collect();
         across.push((name, env, claims, paths));
+        all_runs.push(runs);
     }
     claims_across(&mut md, &across);
+    ablation_section(&mut md, &all_runs);
     write_atomic(&args.out, md.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())
@@ -1346,6 +1499,97 @@ mod tests {
             md.contains("bc3-s0 ran on MKL AVX-512 in a and on gemm AVX-512 in b"),
             "{md}"
         );
+    }
+
+    /// A Humanoid BC3-role cell: evaluations up to `last` (return `ret` at every one), and a
+    /// bias row at 100k with across-critic std `std` (ddof 0, as bias.csv stores it).
+    fn ablation_run(algo: &str, seed: u64, members: usize, bagging: &str, last: u64, ret: f64, std: f64) -> RunResults {
+        let agent = format!(
+            "name = '{algo}'\nactor = 'stochastic'\nmembers = {members}\nbagging = '{bagging}'\ntarget_rule = 'mean'\nactor_lr = 0.0003"
+        );
+        let mut r = run(algo, seed, &agent, &[(100_000, Some(90_000), 1.0, 1.0)]);
+        r.env = "Humanoid-v5".into();
+        r.trainer = toml::from_str(&format!("learning_starts = 100\nseed = {seed}\ntotal_steps = {last}")).unwrap();
+        r.eval = (1..=last / 50_000).map(|i| (i * 50_000, ret)).collect();
+        r.bias[0].member_std = std;
+        r.bias[0].members = Some(members);
+        r
+    }
+
+    #[test]
+    fn ablations_are_compared_with_bc3_across_experiments_at_their_common_step() {
+        // bc3 ran 200k in one experiment; the ablations 100k in another.
+        let bc3: Vec<RunResults> = (0..3)
+            .map(|s| {
+                ablation_run(
+                    "bc3",
+                    s,
+                    5,
+                    "independent",
+                    200_000,
+                    500.0 + 10.0 * s as f64,
+                    2.0 + 0.1 * s as f64,
+                )
+            })
+            .collect();
+        let mut ablations = Vec::new();
+        for s in 0..3 {
+            let x = s as f64;
+            ablations.push(ablation_run(
+                "bc3-random-init",
+                s,
+                5,
+                "shared",
+                100_000,
+                400.0 + 10.0 * x,
+                1.0 + 0.1 * x,
+            ));
+            ablations.push(ablation_run(
+                "bc3-k2",
+                s,
+                2,
+                "independent",
+                100_000,
+                300.0 + 10.0 * x,
+                3.0,
+            ));
+            ablations.push(ablation_run(
+                "bc3-k7",
+                s,
+                7,
+                "independent",
+                100_000,
+                495.0 + 20.0 * x,
+                2.0,
+            ));
+        }
+        let mut md = String::new();
+        ablation_section(&mut md, &[bc3, ablations]);
+        assert!(md.contains("Humanoid-v5, at env step 100000"), "{md}");
+        // The bc3 cells are read at 100k, not at their own 200k end.
+        assert!(md.contains("| bc3 | 5 | independent | 3 | 510.0 ± "), "{md}");
+        assert!(md.contains("| bc3-random-init | 5 | shared | 3 | 410.0 ± "), "{md}");
+        // ddof 1: 1.1 * sqrt(5 / 4).
+        assert!(md.contains(&format!("{:.2} ± ", 1.1 * (1.25f64).sqrt())), "{md}");
+        let line = |needle: &str| md.lines().find(|l| l.contains(needle)).unwrap_or_default().to_owned();
+        assert!(
+            line("Bagging plus random initialisation").ends_with("**agrees**"),
+            "{md}"
+        );
+        assert!(line("Bagging adds diversity").ends_with("**agrees**"), "{md}");
+        assert!(line("K = 5 learns better than K = 2").ends_with("**agrees**"), "{md}");
+        assert!(
+            line("K = 7 learns better than K = 5").contains("too short to tell"),
+            "{md}"
+        );
+        assert!(line("saturate").contains("**agrees"), "{md}");
+        // Without the bc3 cells there is nothing to compare with.
+        let mut none = String::new();
+        ablation_section(
+            &mut none,
+            &[vec![ablation_run("bc3-k2", 0, 2, "independent", 100_000, 1.0, 1.0)]],
+        );
+        assert!(none.is_empty(), "{none}");
     }
 
     #[test]

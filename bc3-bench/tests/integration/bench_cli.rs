@@ -47,8 +47,12 @@ fn bench_update_reports_the_counted_gflop_and_the_share_of_the_ceiling() {
     let number = |s: &str| s.parse::<f64>().unwrap_or_else(|_| panic!("{s:?} in {flex:?}"));
     let (rate, gfs, ceiling, share) = (number(&flex[4]), number(&flex[8]), number(&flex[9]), number(&flex[10]));
     // Both printed to one decimal: the rate's half-unit rounding moves its product by up to
-    // 2.044 x 0.05, the figure's own by 0.05.
-    assert!((gfs - 2.044 * rate).abs() <= 2.044 * 0.05 + 0.05 + 1e-9, "{flex:?}");
+    // 2.044 x 0.05, the figure's own by 0.05, and the GFLOP's printed 3 decimals by
+    // 0.0005 x rate (seen: 28.3 updates/s and 58.0 GF/s from 2.0444 GFLOP at 28.345/s).
+    assert!(
+        (gfs - 2.044 * rate).abs() <= 2.044 * 0.05 + 0.05 + 0.0005 * rate + 1e-9,
+        "{flex:?}"
+    );
     assert!(ceiling > 0.0 && share > 0.0 && share < 200.0, "{flex:?}");
     // Nothing is counted off the Flex backend: dashes, not a fraction of zero.
     let ndarray = row("ndarray");
