@@ -107,9 +107,8 @@ pub fn train_session(
         }
         let mut t = Trainer::resume(checkpoint, agent, env, eval_env)?;
         t.set_total_steps(run.trainer.total_steps);
-        if options.progress {
-            eprintln!("resuming {} at step {}", run_dir.path().display(), t.step());
-        }
+        // Always said (batch logs too: the SLURM test reads it from a requeued cell's log).
+        eprintln!("resuming {} at step {}", run_dir.path().display(), t.step());
         t
     } else {
         Trainer::new(run.trainer.clone(), agent, env, eval_env)
