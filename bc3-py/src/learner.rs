@@ -84,8 +84,17 @@ fn runtime_error(e: &anyhow::Error) -> PyErr {
 }
 
 impl Learner {
-    fn lock(&self) -> MutexGuard<'_, LearnerState> {
-        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    /// The learner's state, or a `RuntimeError` while another Python thread holds it (a `learn`
+    /// in progress): waiting for it with the interpreter attached would stall that `learn`,
+    /// whose env calls need the interpreter.
+    fn lock(&self) -> PyResult<MutexGuard<'_, LearnerState>> {
+        match self.state.try_lock() {
+            Ok(guard) => Ok(guard),
+            Err(std::sync::TryLockError::Poisoned(p)) => Ok(p.into_inner()),
+            Err(std::sync::TryLockError::WouldBlock) => Err(PyRuntimeError::new_err(
+                "this agent is busy in another thread (learn is running): call it again after learn returns",
+            )),
+        }
     }
 }
 
@@ -195,7 +204,7 @@ impl Learner {
         progress_bar: bool,
         rerun: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let mut guard = self.lock();
+        let mut guard = self.lock()?;
         let state = &mut *guard;
         let run_dir = state
             .run_dir
@@ -322,7 +331,7 @@ impl Learner {
         obs: PyReadonlyArray2<'py, f64>,
         deterministic: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let mut state = self.lock();
+        let mut state = self.lock()?;
         let shape = obs.shape().to_vec();
         if shape[1] != state.obs_dim {
             return Err(PyValueError::new_err(format!(
@@ -330,23 +339,21 @@ impl Learner {
                 shape[1], state.obs_dim
             )));
         }
-        let rows = obs.as_array();
-        let mut actions = Vec::with_capacity(shape[0] * state.action_space.dim());
-        for row in rows.rows() {
-            let row: Vec<f64> = row.to_vec();
-            if let Some(v) = row.iter().find(|v| !v.is_finite()) {
-                return Err(PyValueError::new_err(format!("predict: the observation holds {v}")));
-            }
-            actions.extend(state.agent.act(&row, !deterministic));
+        let rows: Vec<Vec<f64>> = obs.as_array().rows().into_iter().map(|r| r.to_vec()).collect();
+        if let Some(v) = rows.iter().flatten().find(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err(format!("predict: the observation holds {v}")));
         }
         let act_dim = state.action_space.dim();
+        // The policy runs detached from the interpreter.
+        let agent = state.agent.as_mut();
+        let actions: Vec<f32> = py.detach(|| rows.iter().flat_map(|row| agent.act(row, !deterministic)).collect());
         Ok(PyArray1::from_vec(py, actions).reshape([shape[0], act_dim])?.into_any())
     }
 
     /// Writes the agent (config, spaces, weights, optimiser and RNG state; no replay buffer)
     /// to `path` atomically.
     fn save(&self, path: PathBuf) -> PyResult<()> {
-        let state = self.lock();
+        let state = self.lock()?;
         SavedModel {
             run: state.run.clone(),
             obs_dim: state.obs_dim,
@@ -416,25 +423,25 @@ impl Learner {
 
     /// Env steps trained so far.
     #[getter]
-    fn num_timesteps(&self) -> u64 {
-        self.lock().steps
+    fn num_timesteps(&self) -> PyResult<u64> {
+        Ok(self.lock()?.steps)
     }
 
     /// The resolved run config, as TOML.
     #[getter]
     fn config_toml(&self) -> PyResult<String> {
-        toml::to_string_pretty(&self.lock().run).map_err(value_error)
+        toml::to_string_pretty(&self.lock()?.run).map_err(value_error)
     }
 
     /// The run directory, if any.
     #[getter]
-    fn run_dir(&self) -> Option<PathBuf> {
-        self.lock().run_dir.clone()
+    fn run_dir(&self) -> PyResult<Option<PathBuf>> {
+        Ok(self.lock()?.run_dir.clone())
     }
 
     /// Gradient updates done.
     #[getter]
-    fn updates(&self) -> u64 {
-        self.lock().agent.updates()
+    fn updates(&self) -> PyResult<u64> {
+        Ok(self.lock()?.agent.updates())
     }
 }

@@ -6,6 +6,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import gymnasium
@@ -117,6 +118,21 @@ def test_predict_refuses_a_wrong_observation(out):
         agent.predict(np.zeros(5))
     with pytest.raises(ValueError, match="NaN"):
         agent.predict(np.array([0.0, np.nan, 0.0]))
+
+
+def test_calls_during_a_learn_in_another_thread_are_refused_not_deadlocked(out):
+    agent = bc3.Agent("sac", gymnasium.make("Pendulum-v1"), seed=5, out=out, overrides=FAST)
+    worker = threading.Thread(target=agent.learn, args=(5000,), kwargs={"progress_bar": False})
+    config = out / "sac" / "sac-Pendulum-v1-s5" / "config.toml"
+    worker.start()
+    deadline = time.time() + 60
+    while not config.exists() and time.time() < deadline:
+        time.sleep(0.01)
+    with pytest.raises(RuntimeError, match="busy in another thread"):
+        agent.predict(np.zeros(3))
+    worker.join()
+    assert agent.num_timesteps == 5000
+    agent.predict(np.zeros(3))
 
 
 # No periodic checkpoint: the only one is what the stop writes on its way out.
