@@ -12,10 +12,16 @@ use pyo3::prelude::*;
 pub const PRESETS: [&str; 5] = ["sac", "bc3", "bc3-text-alpha", "td3", "ddpg"];
 
 /// Resolves `spec` (a preset name or a TOML path) for `env_id` with `overrides`
-/// (`"agent.members=7"`) and `seed` (default: the file's, 0 for a preset); returns the resolved config as TOML.
+/// (`"agent.members=7"`) and `seed` (default: the file's, 0 for a preset); returns the resolved
+/// config as TOML with its agent's name and seed (what the run directory is named by).
 #[pyfunction]
 #[pyo3(signature = (spec, env_id, seed, overrides))]
-pub fn resolve_config(spec: &str, env_id: &str, seed: Option<u64>, overrides: Vec<String>) -> PyResult<String> {
+pub fn resolve_config(
+    spec: &str,
+    env_id: &str,
+    seed: Option<u64>,
+    overrides: Vec<String>,
+) -> PyResult<(String, String, u64)> {
     let err = |e: anyhow::Error| PyValueError::new_err(format!("{e:#}"));
     let mut run = if let Some(agent) = AgentConfig::preset(spec) {
         let run = RunConfig {
@@ -49,5 +55,6 @@ pub fn resolve_config(spec: &str, env_id: &str, seed: Option<u64>, overrides: Ve
     };
     run.env = env_id.to_owned();
     run.validate().map_err(PyValueError::new_err)?;
-    toml::to_string_pretty(&run).map_err(|e| err(e.into()))
+    let toml = toml::to_string_pretty(&run).map_err(|e| err(e.into()))?;
+    Ok((toml, run.agent.name, run.trainer.seed))
 }

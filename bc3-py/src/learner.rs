@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use bc3_agents::{Agent, AgentBuilder, Checkpoint, RunConfig, TrainError};
+use bc3_agents::{Agent, AgentBuilder, Checkpoint, RunConfig};
 use bc3_bench::session::{RerunMode, RunDir, RunLock, SessionOptions, Stopped, train_session, with_threads};
 use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
@@ -299,9 +299,6 @@ impl Learner {
                 {
                     state.steps = Checkpoint::load(&dir.checkpoint()).map_or(state.steps, |c| c.state.step);
                     return Err(signal);
-                }
-                if let Some(TrainError::Env { .. }) = e.downcast_ref::<TrainError>() {
-                    return Err(runtime_error(&e));
                 }
                 return Err(runtime_error(&e));
             }

@@ -17,6 +17,7 @@ fn _bc3(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<native_env::NativeEnv>()?;
     m.add_class::<learner::Learner>()?;
     m.add_function(wrap_pyfunction!(config::resolve_config, m)?)?;
+    m.add_function(wrap_pyfunction!(native_env::model_file, m)?)?;
     m.add("PRESETS", config::PRESETS.to_vec())?;
     m.add("KNOWN_IDS", bc3_envs::KNOWN_IDS.to_vec())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -50,6 +50,14 @@ impl NativeEnv {
         self.env().observation_space().dim()
     }
 
+    /// Observation bounds `(low, high)`, float64 lists (infinite for the MuJoCo tasks).
+    #[getter]
+    fn observation_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let env = self.env();
+        let s = env.observation_space();
+        (s.low.clone(), s.high.clone())
+    }
+
     /// Action bounds `(low, high)`, float64 lists (float32 values, as Gymnasium casts them).
     #[getter]
     fn action_bounds(&self) -> (Vec<f64>, Vec<f64>) {
@@ -124,4 +132,11 @@ fn step_tuple<'py>(py: Python<'py>, step: Step) -> PyResult<Bound<'py, PyAny>> {
     (obs, step.reward, step.terminated, step.truncated, info)
         .into_pyobject(py)
         .map(|t| t.into_any())
+}
+
+/// The model XML of MuJoCo task `id` under the assets directory (`None` for Pendulum-v1):
+/// the file whose `qpos0` is Gymnasium's `init_qpos`.
+#[pyfunction]
+pub fn model_file(id: &str) -> Option<&'static str> {
+    bc3_envs::mujoco_model(id).map(|(file, _)| file)
 }

@@ -99,9 +99,8 @@ class Agent:
         native = isinstance(env, str)
         env_id = env if native else _env_id(env)
         items = [f"{k}={_toml_value(v)}" for k, v in (overrides or {}).items()]
-        config = _bc3.resolve_config(spec, env_id, seed, items)
+        config, algo, seed_used = _bc3.resolve_config(spec, env_id, seed, items)
         run_name = name or (spec if spec in _bc3.PRESETS else pathlib.Path(spec).stem)
-        algo, seed_used = _algo_and_seed(config)
         run_dir = pathlib.Path(out) / run_name / f"{algo}-{env_id.replace('/', '-')}-s{seed_used}"
         if native:
             self._learner = _bc3.Learner(config, str(run_dir), assets_dir=assets_dir(),
@@ -193,17 +192,3 @@ class Agent:
         """The resolved run config, as TOML text (what the run directory's config.toml holds)."""
         return self._learner.config_toml
 
-
-def _algo_and_seed(config_toml):
-    """The agent's name and the seed of a resolved config (for the run directory's name)."""
-    algo = seed = None
-    section = None
-    for line in config_toml.splitlines():
-        line = line.strip()
-        if line.startswith("["):
-            section = line.strip("[]").strip()
-        elif section == "agent" and line.startswith("name ="):
-            algo = json.loads(line.split("=", 1)[1].strip())
-        elif section == "trainer" and line.startswith("seed ="):
-            seed = int(line.split("=", 1)[1].strip())
-    return algo, seed

@@ -30,22 +30,6 @@ _RESET_NOISE = {
     "InvertedDoublePendulum-v5": ("normal", 0.1),
 }
 
-# The model file of each MuJoCo task (for its qpos0, Gymnasium's init_qpos).
-_MODEL_FILE = {
-    "Hopper-v5": "hopper.xml",
-    "Walker2d-v5": "walker2d_v5.xml",
-    "HalfCheetah-v5": "half_cheetah.xml",
-    "Ant-v5": "ant.xml",
-    "Humanoid-v5": "humanoid.xml",
-    "HumanoidStandup-v5": "humanoidstandup.xml",
-    "InvertedPendulum-v5": "inverted_pendulum.xml",
-    "InvertedDoublePendulum-v5": "inverted_double_pendulum.xml",
-}
-
-# Pendulum-v1's observation bounds: cos, sin, angular velocity.
-_PENDULUM_HIGH = np.array([1.0, 1.0, 8.0], dtype=np.float32)
-
-
 class Bc3Env(gymnasium.Env):
     """A task of bc3-envs (MuJoCo or Pendulum) behind Gymnasium's API, with its time limit."""
 
@@ -64,17 +48,20 @@ class Bc3Env(gymnasium.Env):
         self.action_space = spaces.Box(
             np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32), dtype=np.float32
         )
-        n = self._native.obs_dim
-        if env_id == "Pendulum-v1":
-            self.observation_space = spaces.Box(-_PENDULUM_HIGH, _PENDULUM_HIGH, dtype=np.float32)
-            self._obs_dtype = np.float32
+        model_file = _bc3.model_file(env_id)
+        # Gymnasium's dtypes: float32 observations for Pendulum-v1, float64 for MuJoCo tasks.
+        self._obs_dtype = np.float64 if model_file else np.float32
+        low, high = self._native.observation_bounds
+        self.observation_space = spaces.Box(
+            np.asarray(low, dtype=self._obs_dtype), np.asarray(high, dtype=self._obs_dtype),
+            dtype=self._obs_dtype,
+        )
+        if model_file is None:
             self._init_qpos = self._init_qvel = None
         else:
             import mujoco
 
-            model = mujoco.MjModel.from_xml_path(f"{assets}/{_MODEL_FILE[env_id]}")
-            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
-            self._obs_dtype = np.float64
+            model = mujoco.MjModel.from_xml_path(f"{assets}/{model_file}")
             self._init_qpos = np.array(model.qpos0, dtype=np.float64).ravel()
             self._init_qvel = np.zeros(model.nv, dtype=np.float64)
         self.spec = gymnasium.envs.registration.EnvSpec(
