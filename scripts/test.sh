@@ -19,8 +19,11 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 cargo fmt --all -- --check
 # Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe),
-# on the CPU build's sources (code behind the GPU features is type-checked by stage 2's build).
-cargo clippy --workspace --all-targets -- -D warnings
+# on the CPU build's sources (code behind the GPU features is type-checked by stage 3's build).
+# In the release profile, so that the proc macros and build scripts run.sh's build compiled serve
+# the lints too (in the dev profile clippy compiles every one of them again); no code of the
+# workspace depends on debug assertions, so both profiles lint the same code.
+cargo clippy --release --workspace --all-targets -- -D warnings
 # The .rrd read-back test must not skip here (it may when a bare `cargo test` lacks the venv).
 export BC3_REQUIRE_RERUN=1
 export BC3_REQUIRE_MKL=1 # the bootstrap installs MKL; its tests must not skip in CI

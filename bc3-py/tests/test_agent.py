@@ -139,8 +139,12 @@ def test_calls_during_a_learn_in_another_thread_are_refused_not_deadlocked(out):
 STOP_OVERRIDES = {"trainer.checkpoint_every": 0, "trainer.learning_starts": 100,
                   "trainer.eval_every": 0, "agent.hidden": [16, 16]}
 
+# The child handles Ctrl-C as a Python started from a terminal does: a shell that runs the test
+# suite as a background job (`cmd &` without job control, nohup, some CI runners) starts it with
+# SIGINT ignored, and Python then installs no KeyboardInterrupt handler.
 SCRIPT = f"""
-import sys, gymnasium, bc3
+import signal, sys, gymnasium, bc3
+signal.signal(signal.SIGINT, signal.default_int_handler)
 agent = bc3.Agent("sac", gymnasium.make("Pendulum-v1"), seed=0, out=sys.argv[1],
                   overrides={STOP_OVERRIDES!r})
 print("ready", flush=True)
