@@ -562,6 +562,57 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
     md.push('\n');
 }
 
+/// The untrained policy's return of a run: the mean of its evaluations at or before
+/// `learning_starts` (no update has changed the policy yet), else its first evaluation.
+fn untrained_return(r: &RunResults) -> Option<f64> {
+    let before: Vec<f64> = r
+        .eval
+        .iter()
+        .filter(|e| e.0 <= r.learning_starts)
+        .map(|e| e.1)
+        .collect();
+    if before.is_empty() {
+        r.eval.first().map(|e| e.1)
+    } else {
+        Some(stats::mean(&before))
+    }
+}
+
+/// Figure 2's "DDPG fails to make any progress on Humanoid": per seed, the return at `step`
+/// minus the untrained policy's, with its Student-t 95% CI over seeds. An interval above 0 is
+/// progress (the claim disagrees); one that includes 0 finds none at this budget.
+fn ddpg_progress_claim(md: &mut String, groups: &[(String, Vec<&RunResults>)], step: u64) {
+    for (name, rs) in with_role(groups, Role::Ddpg) {
+        let gains: Vec<f64> = rs
+            .iter()
+            .filter_map(|r| Some(return_at(r, step)? - untrained_return(r)?))
+            .collect();
+        let text = match stats::ci95(&gains) {
+            Some(h) => {
+                let v = match verdict((stats::mean(&gains), h), true) {
+                    "agrees" => "progress: disagrees",
+                    "disagrees" => "worse than untrained: agrees",
+                    v if v.starts_with("too short") => {
+                        "no detectable progress (the 95% CI includes 0): agrees as far as these seeds tell"
+                    }
+                    other => other,
+                };
+                format!(
+                    "{} (n = {}) → **{v}**",
+                    fmt_ci((stats::mean(&gains), Some(h)), 1),
+                    gains.len()
+                )
+            }
+            None => NEEDS_SEEDS.into(),
+        };
+        let _ = writeln!(
+            md,
+            "- \"DDPG fails to make any progress on Humanoid\" ({name}: return at step {step} minus the untrained policy's, \
+             the mean of its evaluations up to the first update; 95% CI over seeds): {text};"
+        );
+    }
+}
+
 /// The cells of `configs/sweeps/results/NAME.toml` with no finished run here, if that sweep
 /// file exists (run from the checkout's root).
 fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
@@ -765,6 +816,9 @@ fn section(
         "BC3 learns at least as well on low-dimensional tasks"
     };
     md.push_str("Claims about returns:\n\n");
+    if envs.iter().any(|e| e.starts_with("Humanoid-")) {
+        ddpg_progress_claim(md, &groups, step);
+    }
     return_claims(md, &groups, claim, step);
     Ok((envs.join(", "), claims))
 }
@@ -1441,6 +1495,41 @@ mod tests {
             t.contains("difference 40.0") && t.matches("**agrees**").count() == 2,
             "{t}"
         );
+    }
+
+    #[test]
+    fn ddpg_progress_is_the_gain_over_the_untrained_policy() {
+        // Evaluations at 50 and 100 (= learning_starts) score the untrained policy.
+        let curve = |seed: u64, gain: f64| {
+            let mut r = run("ddpg", seed, DDPG, &[]);
+            r.eval = vec![(50, 10.0), (100, 12.0)];
+            // The last 5 evaluations (the return at step 600) come after the first update.
+            r.eval.extend((2..=6).map(|i| (i * 100, 11.0 + gain)));
+            r
+        };
+        let line = |runs: &[RunResults]| {
+            let mut md = String::new();
+            ddpg_progress_claim(&mut md, &by_algo(runs), 600);
+            md
+        };
+        // Gains 100, 110, 120 over the untrained 11: mean 110 +- t(2) 4.303 * 10 / sqrt(3).
+        let rising: Vec<RunResults> = (0..3).map(|s| curve(s, 100.0 + 10.0 * s as f64)).collect();
+        let md = line(&rising);
+        assert!(md.contains("110.0 ± 24.8 (n = 3) → **progress: disagrees**"), "{md}");
+        let flat: Vec<RunResults> = [-5.0, 0.0, 6.0]
+            .iter()
+            .enumerate()
+            .map(|(s, &g)| curve(s as u64, g))
+            .collect();
+        assert!(line(&flat).contains("**no detectable progress"), "{}", line(&flat));
+        assert!(line(&rising[..1]).contains(NEEDS_SEEDS));
+        // Without an evaluation before the first update, the first one stands for the untrained policy.
+        let mut late = curve(0, 0.0);
+        late.eval.retain(|e| e.0 > 100);
+        assert_eq!(untrained_return(&late), Some(11.0));
+        assert_eq!(untrained_return(&rising[0]), Some(11.0));
+        // No DDPG group, no line.
+        assert!(line(&[run("sac", 0, SAC, &[])]).is_empty());
     }
 
     #[test]
