@@ -221,6 +221,35 @@ fn bias_table(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
     md.push('\n');
 }
 
+/// What the section's bias measurements cost: their M (pairs) x R (rollouts) and the range of
+/// wall-clock seconds and env steps one measurement took, over every row of every run.
+fn bias_protocol_line(groups: &[(String, Vec<&RunResults>)]) -> String {
+    let rows: Vec<&crate::experiments::results::BiasRow> = groups
+        .iter()
+        .flat_map(|(_, rs)| rs.iter().flat_map(|r| r.bias.iter()))
+        .collect();
+    let mut sizes: Vec<(usize, usize)> = rows.iter().map(|b| (b.pairs, b.rollouts)).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let sizes: Vec<String> = sizes
+        .iter()
+        .map(|(m, r)| format!("M = {m} pairs x R = {r} rollouts"))
+        .collect();
+    let range = |v: Vec<f64>| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let (s_lo, s_hi) = range(rows.iter().map(|b| b.seconds).collect());
+    let (e_lo, e_hi) = range(rows.iter().map(|b| b.env_steps as f64).collect());
+    format!(
+        "Bias measurements: {} rows on {}; one took {s_lo:.0}-{s_hi:.0} s of wall-clock time and \
+         {e_lo:.0}-{e_hi:.0} env steps (a deterministic policy's R rollouts from a pair are one simulation).",
+        rows.len(),
+        sizes.join(", ")
+    )
+}
+
 /// The across-critic std with ddof 1 (bias.csv's `member_std` is ddof 0 over the K critics,
 /// mean over pairs: scaling each pair's std by `sqrt(K / (K - 1))` scales the mean), so that
 /// K = 2 and K = 5 compare; NaN for one critic.
@@ -803,6 +832,7 @@ fn section(
         if runs.iter().any(|r| r.bias.iter().any(|b| b.alpha > 0.0)) {
             let _ = writeln!(md, "![{name} estimated vs true soft value]({})\n", rel("-bias-soft"));
         }
+        let _ = writeln!(md, "{}\n", bias_protocol_line(&groups));
         bias_table(md, &groups);
         md.push_str("Claims of the paper's Figure 1:\n\n");
         let mut text = String::new();
@@ -1494,6 +1524,29 @@ mod tests {
         assert!(
             t.contains("difference 40.0") && t.matches("**agrees**").count() == 2,
             "{t}"
+        );
+    }
+
+    #[test]
+    fn the_bias_protocol_line_states_m_r_and_the_cost_range() {
+        let mut a = run("ddpg", 0, DDPG, &[(100, Some(0), 1.0, 1.0), (200, Some(100), 1.0, 1.0)]);
+        (
+            a.bias[0].pairs,
+            a.bias[0].rollouts,
+            a.bias[0].seconds,
+            a.bias[0].env_steps,
+        ) = (500, 10, 10.4, 18516);
+        (
+            a.bias[1].pairs,
+            a.bias[1].rollouts,
+            a.bias[1].seconds,
+            a.bias[1].env_steps,
+        ) = (500, 10, 612.6, 300000);
+        let line = bias_protocol_line(&by_algo(&[a]));
+        assert_eq!(
+            line,
+            "Bias measurements: 2 rows on M = 500 pairs x R = 10 rollouts; one took 10-613 s of wall-clock time \
+             and 18516-300000 env steps (a deterministic policy's R rollouts from a pair are one simulation)."
         );
     }
 
