@@ -250,6 +250,39 @@ fn bias_protocol_line(groups: &[(String, Vec<&RunResults>)]) -> String {
     )
 }
 
+/// What the finished cells cost, in core-hours: the total and each algorithm's mean per cell,
+/// from [`RunResults::core_hours`] (an estimate: see `core_hours_of`); `None` when no cell says.
+fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
+    let per_algo: Vec<(String, Vec<f64>)> = groups
+        .iter()
+        .map(|(name, rs)| (name.clone(), rs.iter().filter_map(|r| r.core_hours).collect()))
+        .filter(|(_, hours): &(String, Vec<f64>)| !hours.is_empty())
+        .collect();
+    if per_algo.is_empty() {
+        return None;
+    }
+    let cells: usize = per_algo.iter().map(|(_, h)| h.len()).sum();
+    let finished: usize = groups.iter().map(|(_, rs)| rs.len()).sum();
+    let which = if cells == finished {
+        format!("the {cells} finished cells")
+    } else {
+        format!("the {cells} of {finished} finished cells whose `summary.json` records its speed (older ones do not)")
+    };
+    let total: f64 = per_algo.iter().flat_map(|(_, h)| h.iter()).sum();
+    let parts: Vec<String> = per_algo
+        .iter()
+        .map(|(name, h)| {
+            let unit = if h.len() == 1 { "cell" } else { "cells" };
+            format!("{name} {:.1} ({} {unit})", stats::mean(h), h.len())
+        })
+        .collect();
+    Some(format!(
+        "Compute (estimated, see above): about **{total:.1} core-hours** for {which}; \
+         per cell, by algorithm: {}.",
+        parts.join(", ")
+    ))
+}
+
 /// The across-critic std with ddof 1 (bias.csv's `member_std` is ddof 0 over the K critics,
 /// mean over pairs: scaling each pair's std by `sqrt(K / (K - 1))` scales the mean), so that
 /// K = 2 and K = 5 compare; NaN for one critic.
@@ -616,9 +649,10 @@ fn ddpg_progress_claim(md: &mut String, groups: &[(String, Vec<&RunResults>)], s
             .iter()
             .filter_map(|r| Some(return_at(r, step)? - untrained_return(r)?))
             .collect();
+        let mean = stats::mean(&gains);
         let text = match stats::ci95(&gains) {
             Some(h) => {
-                let v = match verdict((stats::mean(&gains), h), true) {
+                let v = match verdict((mean, h), true) {
                     "agrees" => "progress: disagrees",
                     "disagrees" => "worse than untrained: agrees",
                     v if v.starts_with("too short") => {
@@ -626,11 +660,7 @@ fn ddpg_progress_claim(md: &mut String, groups: &[(String, Vec<&RunResults>)], s
                     }
                     other => other,
                 };
-                format!(
-                    "{} (n = {}) → **{v}**",
-                    fmt_ci((stats::mean(&gains), Some(h)), 1),
-                    gains.len()
-                )
+                format!("{} (n = {}) → **{v}**", fmt_ci((mean, Some(h)), 1), gains.len())
             }
             None => NEEDS_SEEDS.into(),
         };
@@ -823,6 +853,9 @@ fn section(
         );
     }
     let _ = writeln!(md, "{}\n", provenance_line(runs));
+    if let Some(line) = compute_line(&groups) {
+        let _ = writeln!(md, "{line}\n");
+    }
     let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
     returns_table(md, &groups, step);
     few_run_statistics(md, &groups, step, &stem)?;
@@ -1263,6 +1296,9 @@ pub fn run(args: &ReportArgs) -> Result<()> {
          - A comparison is **controlled** when the two configs differ only in the critic ensemble (members,\n  \
            bagging, target and actor rules), computed from their config files; otherwise the presets differ\n  \
            in learning rate, temperature or warm-up too, and a gap cannot be laid on the ensemble alone.\n\
+         - Compute is estimated per cell from its `summary.json`: its env steps at the speed of its last\n  \
+           invocation (evaluation and bias measurements included) times its threads, so a resumed run's\n  \
+           earlier parts count at that speed and time a process sat stopped counts.\n\
          - Published returns (the TD3 paper's Table 1, CleanRL, rl-zoo, Tianshou) are final values after\n  \
            1M steps; none reports returns at these short\n  \
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
@@ -1436,6 +1472,7 @@ mod tests {
             agent,
             trainer,
             code_path: "gemm AVX-512".into(),
+            core_hours: None,
         }
     }
 
@@ -1525,6 +1562,37 @@ mod tests {
             t.contains("difference 40.0") && t.matches("**agrees**").count() == 2,
             "{t}"
         );
+    }
+
+    #[test]
+    fn the_compute_line_sums_core_hours_from_each_summary() {
+        let summary = |steps: u64, speed: f64, threads: u64| serde_json::json!({"steps": steps, "env_steps_per_s": speed, "threads": threads});
+        // 200k steps at 25 steps/s on 1 thread: 8000 s = 2.222 core-hours; on 2 threads twice that.
+        let h = crate::experiments::results::core_hours_of(Some(&summary(200_000, 25.0, 1))).unwrap();
+        assert!((h - 8000.0 / 3600.0).abs() < 1e-12, "{h}");
+        let h2 = crate::experiments::results::core_hours_of(Some(&summary(200_000, 25.0, 2))).unwrap();
+        assert!((h2 - 2.0 * h).abs() < 1e-12);
+        assert_eq!(
+            crate::experiments::results::core_hours_of(Some(&summary(1, 0.0, 1))),
+            None
+        );
+        assert_eq!(crate::experiments::results::core_hours_of(None), None);
+
+        let agent = "members = 2\ntarget_rule = \"min\"";
+        let mut a = run("sac", 0, agent, &[]);
+        let mut b = run("sac", 1, agent, &[]);
+        let mut c = run("td3", 0, agent, &[]);
+        (a.core_hours, b.core_hours, c.core_hours) = (Some(1.0), Some(2.0), Some(4.0));
+        let line = compute_line(&by_algo(&[a.clone(), b, c.clone()])).unwrap();
+        assert!(line.contains("**7.0 core-hours** for the 3 finished cells"), "{line}");
+        assert!(
+            line.contains("sac 1.5 (2 cells)") && line.contains("td3 4.0 (1 cell)"),
+            "{line}"
+        );
+        a.core_hours = None;
+        let partial = compute_line(&by_algo(&[a.clone(), c])).unwrap();
+        assert!(partial.contains("for the 1 of 2 finished cells whose"), "{partial}");
+        assert_eq!(compute_line(&by_algo(&[a])), None);
     }
 
     #[test]
