@@ -341,6 +341,10 @@ fn with_role<'a>(groups: &'a [(String, Vec<&'a RunResults>)], wanted: Role) -> V
         .collect()
 }
 
+/// What a BC3 claim against other methods says in an experiment of BC3 variants only.
+const NO_OTHER_ALGORITHM: &str = "no algorithm other than BC3 variants in this experiment (variants of bc3 that \
+     differ only in the critic ensemble are compared with it in \"Figures 4 and 5 across experiments\").";
+
 /// How the page names a BC3-role group in a claim: `BC3`, or `BC3 (name)` for another name.
 fn bc3_label(name: &str) -> String {
     if name == "bc3" {
@@ -545,6 +549,10 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
             );
             continue;
         }
+        if sacs.is_empty() && ddpg.is_none() {
+            let _ = writeln!(md, "  - BC3's claims (against DDPG and SAC): {NO_OTHER_ALGORITHM}");
+            continue;
+        }
         for &(bc3_name, b) in &bc3s {
             let label = bc3_label(bc3_name);
             // "BC3 is closest": the groups' |mean bias|, the interval of their difference.
@@ -596,17 +604,27 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
 /// "BC3 learns at least as well": BC3's final return against every other algorithm's.
 fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: &str, step: u64) {
     let bc3s = with_role(groups, Role::Bc3);
-    let Some(&(bc3_name, bc3)) = bc3s.first() else {
+    let Some(&(bc3_name, bc3)) = bc3s.iter().find(|(n, _)| *n == "bc3").or(bc3s.first()) else {
         let _ = writeln!(md, "- \"{claim}\": no BC3 runs yet.\n");
         return;
     };
+    // BC3 against the other algorithms only: its own variants are not "other methods" (the
+    // ablations are compared with bc3 in the section across experiments).
+    let others: Vec<&(String, Vec<&RunResults>)> = groups
+        .iter()
+        .filter(|(_, rs)| rs.first().is_some_and(|r| role(&r.agent) != Role::Bc3))
+        .collect();
+    if others.is_empty() {
+        let _ = writeln!(md, "- \"{claim}\": {NO_OTHER_ALGORITHM}\n");
+        return;
+    }
     let b: Vec<f64> = bc3.iter().filter_map(|r| return_at(r, step)).collect();
     let _ = writeln!(
         md,
         "- \"{claim}\" (return at step {step} of {} minus the other's, Welch 95% CI):",
         bc3_label(bc3_name)
     );
-    for (algo, rs) in groups.iter().filter(|(a, rs)| a != bc3_name && !rs.is_empty()) {
+    for (algo, rs) in others {
         let o: Vec<f64> = rs.iter().filter_map(|r| return_at(r, step)).collect();
         let text = match diff_ci(&b, &o) {
             Some(c) => {
@@ -1142,11 +1160,17 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
         );
     }
     md.push('\n');
-    for &(bc3_name, _) in &with_role(groups, Role::Bc3) {
+    let bc3s = with_role(groups, Role::Bc3);
+    let is_bc3 = |name: &str| bc3s.iter().any(|(n, _)| *n == name);
+    if !bc3s.is_empty() && scores.iter().all(|(a, _)| is_bc3(a)) {
+        let _ = writeln!(md, "- P(BC3 > X): {NO_OTHER_ALGORITHM}");
+    }
+    for &(bc3_name, _) in &bc3s {
         let Some((_, x)) = scores.iter().find(|(a, _)| a == bc3_name) else {
             continue;
         };
-        for (other, y) in scores.iter().filter(|(a, _)| a != bc3_name) {
+        // Against the other algorithms only, as the return claims.
+        for (other, y) in scores.iter().filter(|(a, _)| !is_bc3(a)) {
             let (nx, ny): (usize, usize) = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
             let p = bootstrap::stratified_interval(
                 &[x, y],
@@ -1724,6 +1748,58 @@ mod tests {
         r.bias[0].member_std = std;
         r.bias[0].members = Some(members);
         r
+    }
+
+    #[test]
+    fn an_experiment_of_bc3_variants_claims_nothing_of_bc3_against_other_methods() {
+        let mut runs = Vec::new();
+        for s in 0..3 {
+            let x = s as f64;
+            runs.push(ablation_run(
+                "bc3-k2",
+                s,
+                2,
+                "independent",
+                100_000,
+                300.0 + 10.0 * x,
+                3.0,
+            ));
+            runs.push(ablation_run(
+                "bc3-k7",
+                s,
+                7,
+                "independent",
+                100_000,
+                495.0 + 20.0 * x,
+                2.0,
+            ));
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut md = String::new();
+        section(&mut md, "ablations", &runs, dir.path(), dir.path()).unwrap();
+        // A variant of BC3 is not "another method": no P(BC3 > X), return gap or bias claim
+        // between two of them (they are compared with bc3 across experiments instead).
+        assert!(!md.contains("P(BC3 ("), "{md}");
+        assert!(!md.contains("vs bc3-k"), "{md}");
+        assert!(!md.contains("closer to the true value"), "{md}");
+        assert_eq!(md.matches(NO_OTHER_ALGORITHM).count(), 4, "{md}");
+        // With another method beside them, the BC3 claims come back.
+        let mut with_sac = runs.clone();
+        for s in 0..3 {
+            let mut r = ablation_run("sac", s, 2, "shared", 100_000, 200.0 + 5.0 * s as f64, 1.0);
+            r.agent.insert("target_rule".into(), "min".into());
+            with_sac.push(r);
+        }
+        let mut md = String::new();
+        section(&mut md, "with-sac", &with_sac, dir.path(), dir.path()).unwrap();
+        assert!(
+            md.contains("P(BC3 (bc3-k2) > sac)") && md.contains("P(BC3 (bc3-k7) > sac)"),
+            "{md}"
+        );
+        assert!(
+            !md.contains("P(BC3 (bc3-k2) > bc3-k7)") && !md.contains(NO_OTHER_ALGORITHM),
+            "{md}"
+        );
     }
 
     #[test]
