@@ -1,5 +1,7 @@
-//! `sweep SWEEP_CONFIG`: a grid of runs (configs x seeds) run locally as parallel processes, or
-//! written as a SLURM array script whose `SLURM_ARRAY_TASK_ID` picks the cell.
+//! `sweep SWEEP_CONFIG...`: a grid of runs (configs x seeds) run locally as parallel processes, or
+//! written as a SLURM array script whose `SLURM_ARRAY_TASK_ID` picks the cell. Several sweep
+//! files run as one queue, in the order given, so that no job slot idles while the last long
+//! cell of one sweep runs and the next sweep waits.
 //!
 //! A sweep file (TOML, unknown keys rejected):
 //! ```toml
@@ -27,8 +29,9 @@ use bc3_core::write_atomic;
 /// Arguments of `sweep`.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
-    /// Sweep TOML (e.g. configs/sweeps/fig3-low-dim.toml).
-    sweep: PathBuf,
+    /// Sweep TOML files (e.g. configs/sweeps/fig3-low-dim.toml); several run as one queue, in order.
+    #[arg(required = true, num_args = 1.., value_name = "SWEEP")]
+    sweeps: Vec<PathBuf>,
     /// Runs this many cells at once, each with an equal share of the cores (`--threads`).
     #[arg(long, default_value_t = 1)]
     jobs: usize,
@@ -261,24 +264,64 @@ fn slurm_script(
 /// checkpoint of a 1M-transition buffer and a slow disk.
 const SLURM_WARN_SECONDS: u32 = 300;
 
+/// Loads every sweep file of the command, refusing two cells (of any files) that share a run
+/// directory: one queue must not run one directory twice.
+fn load_sweeps(paths: &[PathBuf], out: &Path) -> Result<Vec<(SweepConfig, Vec<Cell>)>> {
+    let loaded: Vec<(SweepConfig, Vec<Cell>)> = paths.iter().map(|p| load_sweep(p, out)).collect::<Result<_>>()?;
+    let mut owner: std::collections::HashMap<&Path, &Path> = std::collections::HashMap::new();
+    for ((_, cells), path) in loaded.iter().zip(paths) {
+        for cell in cells {
+            if let Some(first) = owner.insert(&cell.run_dir, path) {
+                bail!(
+                    "sweeps {} and {} both have the run directory {} (one queue runs a directory once: \
+                     give one sweep another name, or pass each file once)",
+                    first.display(),
+                    path.display(),
+                    cell.run_dir.display()
+                );
+            }
+        }
+    }
+    Ok(loaded)
+}
+
 /// Runs the command.
 pub fn run(args: &SweepArgs) -> Result<()> {
-    let (sweep, cells) = load_sweep(&args.sweep, &args.out)?;
+    let loaded = load_sweeps(&args.sweeps, &args.out)?;
     let exe = std::env::current_exe().context("locating the bc3-bench binary")?;
     if args.list {
-        for (i, c) in cells.iter().enumerate() {
-            println!(
-                "{i}\t{}\tseed {}\t{}\t{:?}",
-                c.config.display(),
-                c.seed,
-                c.run_dir.display(),
-                c.state()
-            );
+        for ((sweep, cells), path) in loaded.iter().zip(&args.sweeps) {
+            if loaded.len() > 1 {
+                println!("# sweep {} ({})", sweep.name, path.display());
+            }
+            for (i, c) in cells.iter().enumerate() {
+                println!(
+                    "{i}\t{}\tseed {}\t{}\t{:?}",
+                    c.config.display(),
+                    c.seed,
+                    c.run_dir.display(),
+                    c.state()
+                );
+            }
         }
         return Ok(());
     }
+    if loaded.len() > 1 {
+        if args.slurm.is_some() || args.cell.is_some() {
+            bail!(
+                "--slurm and --cell take one sweep file, got {}: write one SLURM script per file \
+                 (each array task indexes its own file's grid)",
+                loaded.len()
+            );
+        }
+        return run_queue(args, &exe, &loaded);
+    }
+    let Some((sweep, cells)) = loaded.first() else {
+        bail!("no sweep file given");
+    };
+    let sweep_path = &args.sweeps[0];
     if let Some(path) = &args.slurm {
-        let script = slurm_script(&exe, &args.sweep, &sweep, cells.len(), &args.out, &args.device)?;
+        let script = slurm_script(&exe, sweep_path, sweep, cells.len(), &args.out, &args.device)?;
         // SLURM opens each task's --output file before the script runs: its directory must exist.
         let logs = args.out.join(&sweep.name).join("logs");
         fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
@@ -291,8 +334,8 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         );
         return Ok(());
     }
-    let stop = crate::commands::train::stop_on_signals()?;
     if let Some(i) = args.cell {
+        let stop = crate::commands::train::stop_on_signals()?;
         let cell = cells
             .get(i)
             .with_context(|| format!("--cell {i}: the sweep has {} cells (0..{})", cells.len(), cells.len()))?;
@@ -302,7 +345,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         }
         // The cell's `train` writes to this process's output (the SLURM log).
         let mut child = Command::new(&exe)
-            .args(train_args(&sweep, cell, &args.out, &args.device, 0))
+            .args(train_args(sweep, cell, &args.out, &args.device, 0))
             .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
         let status = wait_forwarding(&mut child, &stop)?;
@@ -318,42 +361,61 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         }
         return Ok(());
     }
+    run_queue(args, &exe, &loaded)
+}
 
-    let todo: Vec<&Cell> = cells.iter().filter(|c| c.state() != CellState::Finished).collect();
+/// Runs the unfinished cells of `sweeps` as one queue (file order, then grid order), `--jobs`
+/// at a time, each with an equal share of the cores; a stop signal checkpoints the running ones.
+fn run_queue(args: &SweepArgs, exe: &Path, sweeps: &[(SweepConfig, Vec<Cell>)]) -> Result<()> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads_per_job = (cores / args.jobs.max(1)).max(1);
-    println!(
-        "sweep {}: {} cells, {} finished, {} to run with {} jobs of {} threads (logs in {})",
-        sweep.name,
-        cells.len(),
-        cells.len() - todo.len(),
-        todo.len(),
-        args.jobs.max(1),
-        threads_per_job,
-        args.out.join(&sweep.name).join("logs").display()
-    );
+    let mut todo: Vec<(&SweepConfig, &Cell)> = Vec::new();
+    for (sweep, cells) in sweeps {
+        let left: Vec<&Cell> = cells.iter().filter(|c| c.state() != CellState::Finished).collect();
+        println!(
+            "sweep {}: {} cells, {} finished, {} to run with {} jobs of {} threads (logs in {})",
+            sweep.name,
+            cells.len(),
+            cells.len() - left.len(),
+            left.len(),
+            args.jobs.max(1),
+            threads_per_job,
+            args.out.join(&sweep.name).join("logs").display()
+        );
+        todo.extend(left.into_iter().map(|c| (sweep, c)));
+    }
+    if sweeps.len() > 1 {
+        println!(
+            "{} sweeps as one queue: {} cells to run, {} at a time",
+            sweeps.len(),
+            todo.len(),
+            args.jobs.max(1)
+        );
+    }
+    let names: Vec<&str> = sweeps.iter().map(|(s, _)| s.name.as_str()).collect();
+    let stop = crate::commands::train::stop_on_signals()?;
     let mut queue = todo.into_iter();
-    let mut running: Vec<(&Cell, Child)> = Vec::new();
+    let mut running: Vec<(&SweepConfig, &Cell, Child)> = Vec::new();
     let mut failed: Vec<String> = Vec::new();
     let mut stopped: Vec<String> = Vec::new();
     let mut forwarded = false;
     loop {
         while running.len() < args.jobs.max(1) && !stop.load(Ordering::SeqCst) {
-            let Some(cell) = queue.next() else { break };
+            let Some((sweep, cell)) = queue.next() else { break };
             let child = spawn(
-                &exe,
-                &train_args(&sweep, cell, &args.out, &args.device, threads_per_job),
-                &log_path(&args.out, &sweep, cell),
+                exe,
+                &train_args(sweep, cell, &args.out, &args.device, threads_per_job),
+                &log_path(&args.out, sweep, cell),
             )?;
             println!("started {}", cell.run_dir.display());
-            running.push((cell, child));
+            running.push((sweep, cell, child));
         }
         if running.is_empty() {
             break;
         }
         if stop.load(Ordering::SeqCst) && !forwarded {
             // Each running cell checkpoints and stops; nothing new starts.
-            for (_, child) in &running {
+            for (_, _, child) in &running {
                 terminate(child);
             }
             forwarded = true;
@@ -361,15 +423,15 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(100));
         let mut i = 0;
         while i < running.len() {
-            if let Some(status) = running[i].1.try_wait()? {
-                let (cell, _) = running.swap_remove(i);
+            if let Some(status) = running[i].2.try_wait()? {
+                let (sweep, cell, _) = running.swap_remove(i);
                 if status.success() {
                     println!("finished {}", cell.run_dir.display());
                 } else if status.code() == Some(crate::session::EXIT_STOPPED) {
                     println!("stopped {} (checkpointed)", cell.run_dir.display());
                     stopped.push(cell.run_dir.display().to_string());
                 } else {
-                    let log = log_path(&args.out, &sweep, cell);
+                    let log = log_path(&args.out, sweep, cell);
                     eprintln!("failed {} ({status}); see {}", cell.run_dir.display(), log.display());
                     failed.push(cell.run_dir.display().to_string());
                 }
@@ -388,7 +450,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     if stop.load(Ordering::SeqCst) {
         return Err(crate::session::Stopped(format!(
             "sweep {} stopped by a signal ({} running cells checkpointed); run the same command again to resume",
-            sweep.name,
+            names.join(" + "),
             stopped.len()
         ))
         .into());

@@ -151,6 +151,75 @@ fn a_sweep_runs_in_parallel_skips_finished_cells_and_writes_a_slurm_script() {
     assert!(sac_row.contains(&format!("{mean:.1} ±")), "{sac_row} vs mean {mean:.1}");
 }
 
+/// A one-cell sweep named `name` of the quick SAC preset, cut to a few hundred updates.
+fn one_cell_sweep(dir: &Path, name: &str, seed: u64) -> PathBuf {
+    let text = format!(
+        "name = \"{name}\"\nseeds = [{seed}]\nconfigs = [\"{}\"]\nsteps = 600\n\
+         set = [\"trainer.learning_starts=500\", \"trainer.eval_every=300\", \"trainer.eval_episodes=1\", \
+         \"agent.hidden=[16, 16]\", \"agent.batch_size=32\"]\n",
+        root().join("configs/quick/sac-pendulum.toml").display()
+    );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn several_sweep_files_run_as_one_queue() {
+    let dir = scratch("queue");
+    let (a, b) = (one_cell_sweep(&dir, "qa", 3), one_cell_sweep(&dir, "qb", 4));
+    let out = dir.join("runs");
+    let run = ok(&bc3_bench()
+        .arg("sweep")
+        .args([&a, &b])
+        .args(["--jobs", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap());
+    assert!(run.contains("sweep qa: 1 cells, 0 finished, 1 to run"), "{run}");
+    assert!(run.contains("sweep qb: 1 cells, 0 finished, 1 to run"), "{run}");
+    assert!(
+        run.contains("2 sweeps as one queue: 2 cells to run, 2 at a time"),
+        "{run}"
+    );
+    // Each file's cells land under its own name, as when it runs alone.
+    for cell in ["qa/sac-Pendulum-v1-s3", "qb/sac-Pendulum-v1-s4"] {
+        assert!(out.join(cell).join("summary.json").is_file(), "{cell}: {run}");
+    }
+    let listed = ok(&bc3_bench()
+        .arg("sweep")
+        .args([&a, &b])
+        .arg("--list")
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap());
+    assert!(
+        listed.contains("# sweep qa (") && listed.contains("# sweep qb ("),
+        "{listed}"
+    );
+    assert_eq!(
+        listed.lines().filter(|l| l.ends_with("\tFinished")).count(),
+        2,
+        "{listed}"
+    );
+    // One grid per SLURM script and per --cell index; one directory per queue.
+    let err = failed(
+        &bc3_bench()
+            .arg("sweep")
+            .args([&a, &b])
+            .args(["--cell", "0"])
+            .output()
+            .unwrap(),
+    );
+    assert!(err.contains("--slurm and --cell take one sweep file, got 2"), "{err}");
+    let err = failed(&bc3_bench().arg("sweep").args([&a, &a]).arg("--list").output().unwrap());
+    assert!(
+        err.contains("both have the run directory") && err.contains("qa"),
+        "{err}"
+    );
+}
+
 #[test]
 fn every_shipped_sweep_expands_and_bad_sweeps_are_refused() {
     let sweeps = root().join("configs/sweeps");
