@@ -625,6 +625,7 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
         bc3_label(bc3_name)
     );
     for (algo, rs) in others {
+        let kind = comparison_kind(bc3, rs);
         let o: Vec<f64> = rs.iter().filter_map(|r| return_at(r, step)).collect();
         let text = match diff_ci(&b, &o) {
             Some(c) => {
@@ -637,7 +638,7 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
             }
             None => NEEDS_SEEDS.into(),
         };
-        let _ = writeln!(md, "  - vs {algo}: {text};");
+        let _ = writeln!(md, "  - vs {algo} ({kind}): {text};");
     }
     md.push('\n');
 }
@@ -1165,12 +1166,23 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
     if !bc3s.is_empty() && scores.iter().all(|(a, _)| is_bc3(a)) {
         let _ = writeln!(md, "- P(BC3 > X): {NO_OTHER_ALGORITHM}");
     }
-    for &(bc3_name, _) in &bc3s {
+    let runs_of = |name: &str| {
+        groups
+            .iter()
+            .find(|(a, _)| a == name)
+            .map_or(&[][..], |(_, rs)| rs.as_slice())
+    };
+    for &(bc3_name, bc3_runs) in &bc3s {
         let Some((_, x)) = scores.iter().find(|(a, _)| a == bc3_name) else {
             continue;
         };
         // Against the other algorithms only, as the return claims.
         for (other, y) in scores.iter().filter(|(a, _)| !is_bc3(a)) {
+            let kind = if controlled(bc3_runs, runs_of(other)) {
+                "controlled"
+            } else {
+                "not controlled"
+            };
             let (nx, ny): (usize, usize) = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
             let p = bootstrap::stratified_interval(
                 &[x, y],
@@ -1189,7 +1201,7 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
             };
             let _ = writeln!(
                 md,
-                "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}) → **{v}**",
+                "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}; {kind}) → **{v}**",
                 bc3_label(bc3_name),
                 p.estimate,
                 p.low,
@@ -1798,6 +1810,16 @@ mod tests {
         );
         assert!(
             !md.contains("P(BC3 (bc3-k2) > bc3-k7)") && !md.contains(NO_OTHER_ALGORITHM),
+            "{md}"
+        );
+        // Each comparison says whether it is controlled (here the configs differ only in the ensemble).
+        let p_line = md.lines().find(|l| l.starts_with("- P(BC3 (bc3-k2) > sac)")).unwrap();
+        assert!(
+            p_line.contains("seeds; exact bootstrap, all 729 resamples; controlled)"),
+            "{p_line}"
+        );
+        assert!(
+            md.contains("  - vs sac (controlled: the two differ only in the critic ensemble): "),
             "{md}"
         );
     }
