@@ -442,7 +442,7 @@ fn run_queue(args: &SweepArgs, exe: &Path, sweeps: &[(SweepConfig, Vec<Cell>)]) 
     }
     if !failed.is_empty() {
         bail!(
-            "{} of the sweep's cells failed: {}; run the sweep again to retry them (finished cells are skipped)",
+            "{} of the cells failed: {}; run the sweep again to retry them (finished cells are skipped)",
             failed.len(),
             failed.join(", ")
         );

@@ -16,7 +16,7 @@ use crate::experiments::plot::plot_runs;
 use bc3_core::write_atomic;
 use bc3_core::{bootstrap, stats};
 
-use crate::experiments::results::{RunResults, algo_order, find_runs};
+use crate::experiments::results::{CellCost, RunResults, algo_order, find_runs};
 
 /// Arguments of `report`.
 #[derive(Debug, Args)]
@@ -251,34 +251,50 @@ fn bias_protocol_line(groups: &[(String, Vec<&RunResults>)]) -> String {
 }
 
 /// What the finished cells cost, in core-hours: the total and each algorithm's mean per cell,
-/// from [`RunResults::core_hours`] (an estimate: see `core_hours_of`); `None` when no cell says.
+/// from [`RunResults::cost`] (an estimate: see `core_hours_of`); `None` when no cell says.
 fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
-    let per_algo: Vec<(String, Vec<f64>)> = groups
+    let plural = |n: usize| if n == 1 { "cell" } else { "cells" };
+    let per_algo: Vec<(String, Vec<CellCost>)> = groups
         .iter()
-        .map(|(name, rs)| (name.clone(), rs.iter().filter_map(|r| r.core_hours).collect()))
-        .filter(|(_, hours): &(String, Vec<f64>)| !hours.is_empty())
+        .map(|(name, rs)| (name.clone(), rs.iter().filter_map(|r| r.cost).collect()))
+        .filter(|(_, costs): &(String, Vec<CellCost>)| !costs.is_empty())
         .collect();
     if per_algo.is_empty() {
         return None;
     }
-    let cells: usize = per_algo.iter().map(|(_, h)| h.len()).sum();
+    let costs: Vec<CellCost> = per_algo.iter().flat_map(|(_, c)| c.iter().copied()).collect();
     let finished: usize = groups.iter().map(|(_, rs)| rs.len()).sum();
-    let which = if cells == finished {
-        format!("the {cells} finished cells")
+    let which = if costs.len() == finished {
+        format!("the {finished} finished {}", plural(finished))
     } else {
-        format!("the {cells} of {finished} finished cells whose `summary.json` records its speed (older ones do not)")
+        format!(
+            "the {} of {finished} finished cells whose `summary.json` records its speed",
+            costs.len()
+        )
     };
-    let total: f64 = per_algo.iter().flat_map(|(_, h)| h.iter()).sum();
+    let total: f64 = costs.iter().map(|c| c.core_hours).sum();
     let parts: Vec<String> = per_algo
         .iter()
-        .map(|(name, h)| {
-            let unit = if h.len() == 1 { "cell" } else { "cells" };
-            format!("{name} {:.1} ({} {unit})", stats::mean(h), h.len())
+        .map(|(name, c)| {
+            let hours: Vec<f64> = c.iter().map(|c| c.core_hours).collect();
+            format!("{name} {:.1} ({} {})", stats::mean(&hours), c.len(), plural(c.len()))
         })
         .collect();
+    let extrapolated = costs.iter().filter(|c| c.extrapolated).count();
+    let resumed = if extrapolated > 0 {
+        format!(
+            " {extrapolated} of the {} {} resumed: {} earlier parts are counted at the last part's speed, \
+             which makes the figure high where the later part is the slower.",
+            costs.len(),
+            if costs.len() == 1 { "was" } else { "were" },
+            if extrapolated == 1 { "its" } else { "their" }
+        )
+    } else {
+        String::new()
+    };
     Some(format!(
         "Compute (estimated, see above): about **{total:.1} core-hours** for {which}; \
-         per cell, by algorithm: {}.",
+         per cell, by algorithm: {}.{resumed}",
         parts.join(", ")
     ))
 }
@@ -344,6 +360,16 @@ fn with_role<'a>(groups: &'a [(String, Vec<&'a RunResults>)], wanted: Role) -> V
 /// What a BC3 claim against other methods says in an experiment of BC3 variants only.
 const NO_OTHER_ALGORITHM: &str = "no algorithm other than BC3 variants in this experiment (variants of bc3 that \
      differ only in the critic ensemble are compared with it in \"Figures 4 and 5 across experiments\").";
+
+/// What a BC3 claim against other methods says when nothing else has finished:
+/// [`NO_OTHER_ALGORITHM`] for an experiment of several BC3 variants, else that none has yet.
+fn no_other_algorithm(bc3_groups: usize) -> &'static str {
+    if bc3_groups >= 2 {
+        NO_OTHER_ALGORITHM
+    } else {
+        "no finished run of another algorithm in this experiment yet."
+    }
+}
 
 /// How the page names a BC3-role group in a claim: `BC3`, or `BC3 (name)` for another name.
 fn bc3_label(name: &str) -> String {
@@ -550,7 +576,15 @@ fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
             continue;
         }
         if sacs.is_empty() && ddpg.is_none() {
-            let _ = writeln!(md, "  - BC3's claims (against DDPG and SAC): {NO_OTHER_ALGORITHM}");
+            let others = groups
+                .iter()
+                .any(|(_, rs)| rs.first().is_some_and(|r| role(&r.agent) != Role::Bc3));
+            let why = if others {
+                "no SAC or DDPG runs to compare with."
+            } else {
+                no_other_algorithm(bc3s.len())
+            };
+            let _ = writeln!(md, "  - BC3's claims (against DDPG and SAC): {why}");
             continue;
         }
         for &(bc3_name, b) in &bc3s {
@@ -615,7 +649,7 @@ fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)], claim: 
         .filter(|(_, rs)| rs.first().is_some_and(|r| role(&r.agent) != Role::Bc3))
         .collect();
     if others.is_empty() {
-        let _ = writeln!(md, "- \"{claim}\": {NO_OTHER_ALGORITHM}\n");
+        let _ = writeln!(md, "- \"{claim}\": {}\n", no_other_algorithm(bc3s.len()));
         return;
     }
     let b: Vec<f64> = bc3.iter().filter_map(|r| return_at(r, step)).collect();
@@ -1164,7 +1198,7 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
     let bc3s = with_role(groups, Role::Bc3);
     let is_bc3 = |name: &str| bc3s.iter().any(|(n, _)| *n == name);
     if !bc3s.is_empty() && scores.iter().all(|(a, _)| is_bc3(a)) {
-        let _ = writeln!(md, "- P(BC3 > X): {NO_OTHER_ALGORITHM}");
+        let _ = writeln!(md, "- P(BC3 > X): {}", no_other_algorithm(bc3s.len()));
     }
     let runs_of = |name: &str| {
         groups
@@ -1508,7 +1542,7 @@ mod tests {
             agent,
             trainer,
             code_path: "gemm AVX-512".into(),
-            core_hours: None,
+            cost: None,
         }
     }
 
@@ -1602,32 +1636,47 @@ mod tests {
 
     #[test]
     fn the_compute_line_sums_core_hours_from_each_summary() {
-        let summary = |steps: u64, speed: f64, threads: u64| serde_json::json!({"steps": steps, "env_steps_per_s": speed, "threads": threads});
+        use crate::experiments::results::core_hours_of;
+        let summary = |steps: u64, speed: f64, threads: u64, wall: f64| serde_json::json!({"steps": steps, "env_steps_per_s": speed, "threads": threads, "wall_seconds": wall});
         // 200k steps at 25 steps/s on 1 thread: 8000 s = 2.222 core-hours; on 2 threads twice that.
-        let h = crate::experiments::results::core_hours_of(Some(&summary(200_000, 25.0, 1))).unwrap();
-        assert!((h - 8000.0 / 3600.0).abs() < 1e-12, "{h}");
-        let h2 = crate::experiments::results::core_hours_of(Some(&summary(200_000, 25.0, 2))).unwrap();
-        assert!((h2 - 2.0 * h).abs() < 1e-12);
-        assert_eq!(
-            crate::experiments::results::core_hours_of(Some(&summary(1, 0.0, 1))),
-            None
-        );
-        assert_eq!(crate::experiments::results::core_hours_of(None), None);
+        let whole = core_hours_of(Some(&summary(200_000, 25.0, 1, 8000.0))).unwrap();
+        assert!((whole.core_hours - 8000.0 / 3600.0).abs() < 1e-12, "{whole:?}");
+        assert!(!whole.extrapolated);
+        let two = core_hours_of(Some(&summary(200_000, 25.0, 2, 8000.0))).unwrap();
+        assert!((two.core_hours - 2.0 * whole.core_hours).abs() < 1e-12);
+        // Resumed at 150k: the last invocation ran 50k steps in 2000 s.
+        let resumed = core_hours_of(Some(&summary(200_000, 25.0, 1, 2000.0))).unwrap();
+        assert!(resumed.extrapolated && (resumed.core_hours - whole.core_hours).abs() < 1e-12);
+        assert_eq!(core_hours_of(Some(&summary(1, 0.0, 1, 1.0))), None);
+        assert_eq!(core_hours_of(None), None);
 
         let agent = "members = 2\ntarget_rule = \"min\"";
         let mut a = run("sac", 0, agent, &[]);
         let mut b = run("sac", 1, agent, &[]);
         let mut c = run("td3", 0, agent, &[]);
-        (a.core_hours, b.core_hours, c.core_hours) = (Some(1.0), Some(2.0), Some(4.0));
+        let cost = |h: f64, extrapolated: bool| {
+            Some(CellCost {
+                core_hours: h,
+                extrapolated,
+            })
+        };
+        (a.cost, b.cost, c.cost) = (cost(1.0, false), cost(2.0, true), cost(4.0, false));
         let line = compute_line(&by_algo(&[a.clone(), b, c.clone()])).unwrap();
         assert!(line.contains("**7.0 core-hours** for the 3 finished cells"), "{line}");
         assert!(
             line.contains("sac 1.5 (2 cells)") && line.contains("td3 4.0 (1 cell)"),
             "{line}"
         );
-        a.core_hours = None;
-        let partial = compute_line(&by_algo(&[a.clone(), c])).unwrap();
+        assert!(line.contains("1 of the 3 were resumed: its earlier parts"), "{line}");
+        a.cost = None;
+        let partial = compute_line(&by_algo(&[a.clone(), c.clone()])).unwrap();
         assert!(partial.contains("for the 1 of 2 finished cells whose"), "{partial}");
+        assert!(!partial.contains("resumed"), "{partial}");
+        assert!(
+            compute_line(&by_algo(&[c]))
+                .unwrap()
+                .contains("for the 1 finished cell;")
+        );
         assert_eq!(compute_line(&by_algo(&[a])), None);
     }
 
@@ -1795,6 +1844,17 @@ mod tests {
         assert!(!md.contains("vs bc3-k"), "{md}");
         assert!(!md.contains("closer to the true value"), "{md}");
         assert_eq!(md.matches(NO_OTHER_ALGORITHM).count(), 4, "{md}");
+        // A lone bc3 group (its experiment's other cells not finished) has no variants to point to.
+        let alone: Vec<RunResults> = runs.iter().filter(|r| r.algo == "bc3-k2").cloned().collect();
+        let mut md = String::new();
+        section(&mut md, "alone", &alone, dir.path(), dir.path()).unwrap();
+        assert!(!md.contains(NO_OTHER_ALGORITHM), "{md}");
+        assert_eq!(
+            md.matches("no finished run of another algorithm in this experiment yet.")
+                .count(),
+            4,
+            "{md}"
+        );
         // With another method beside them, the BC3 claims come back.
         let mut with_sac = runs.clone();
         for s in 0..3 {

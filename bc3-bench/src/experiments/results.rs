@@ -29,20 +29,36 @@ pub struct RunResults {
     pub trainer: toml::Table,
     /// The matrix-product code path that ran it ([`code_path_of`] of its `summary.json`).
     pub code_path: String,
-    /// Its compute in core-hours ([`core_hours_of`] its `summary.json`; `None` without one).
-    pub core_hours: Option<f64>,
+    /// Its compute ([`core_hours_of`] its `summary.json`; `None` without one).
+    pub cost: Option<CellCost>,
 }
 
-/// A cell's compute in core-hours from its `summary.json`: its env steps at its last
-/// invocation's speed (`env_steps_per_s`, bias measurements and evaluation included) times that
-/// invocation's threads. Earlier invocations of a resumed run are counted at the last one's
-/// speed, and time the process sat stopped within the last one counts: an estimate, not a meter.
-pub fn core_hours_of(summary: Option<&serde_json::Value>) -> Option<f64> {
+/// What a cell cost, as its `summary.json` lets one estimate it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellCost {
+    /// Core-hours: its env steps at its last invocation's speed times that invocation's threads.
+    pub core_hours: f64,
+    /// Whether the last invocation ran only part of the steps (a resumed run): its earlier parts
+    /// are counted at the later part's speed, usually the slower (longer evaluation episodes).
+    pub extrapolated: bool,
+}
+
+/// A cell's compute from its `summary.json`: its env steps at its last invocation's speed
+/// (`env_steps_per_s`, bias measurements and evaluation included) times that invocation's
+/// threads. Time the process sat stopped within the invocation counts: an estimate, not a meter.
+pub fn core_hours_of(summary: Option<&serde_json::Value>) -> Option<CellCost> {
     let summary = summary?;
     let steps = summary.get("steps")?.as_f64()?;
     let speed = summary.get("env_steps_per_s")?.as_f64().filter(|s| *s > 0.0)?;
     let threads = summary.get("threads").and_then(|t| t.as_f64()).unwrap_or(1.0);
-    Some(steps / speed * threads / 3600.0)
+    let covered = summary
+        .get("wall_seconds")
+        .and_then(|w| w.as_f64())
+        .map_or(steps, |w| w * speed);
+    Some(CellCost {
+        core_hours: steps / speed * threads / 3600.0,
+        extrapolated: covered < steps - 0.5,
+    })
 }
 
 /// The code path a `summary.json` records: its provenance's `kernel_code_path`, else what its
@@ -189,7 +205,7 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         agent: table("agent"),
         trainer: table("trainer"),
         code_path: code_path_of(summary.as_ref()),
-        core_hours: core_hours_of(summary.as_ref()),
+        cost: core_hours_of(summary.as_ref()),
     })
 }
 

@@ -213,6 +213,17 @@ fn several_sweep_files_run_as_one_queue() {
             .unwrap(),
     );
     assert!(err.contains("--slurm and --cell take one sweep file, got 2"), "{err}");
+    let err = failed(
+        &bc3_bench()
+            .arg("sweep")
+            .args([&a, &b])
+            .arg("--slurm")
+            .arg(dir.join("q.sbatch"))
+            .output()
+            .unwrap(),
+    );
+    assert!(err.contains("--slurm and --cell take one sweep file"), "{err}");
+    assert!(!dir.join("q.sbatch").exists());
     let err = failed(&bc3_bench().arg("sweep").args([&a, &a]).arg("--list").output().unwrap());
     assert!(
         err.contains("both have the run directory") && err.contains("qa"),
