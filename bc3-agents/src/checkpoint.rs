@@ -248,6 +248,33 @@ pub struct Checkpoint {
     /// written before bc3 recorded it: [`Checkpoint::provenance`] then reads it as unknown.
     #[serde(default)]
     pub provenance: Option<Provenance>,
+    /// The run's compute up to this checkpoint, one part per process that ran it. `None` in
+    /// checkpoints written before bc3 metered it: the run's earlier compute is then unknown.
+    #[serde(default)]
+    pub compute: Option<Vec<ComputePart>>,
+}
+
+/// One process's share of a run's compute: the env steps it ran and the wall-clock time it took,
+/// so that a run resumed over several sessions still says what it cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ComputePart {
+    /// Env step the process started at.
+    pub from_step: u64,
+    /// Env step it had reached when this was recorded.
+    pub to_step: u64,
+    /// Wall-clock seconds from the process's start (its checkpoint loaded) to `to_step`,
+    /// evaluation and bias measurements included. Time after a process's last checkpoint is
+    /// lost with a kill -9 and not counted; the steps it redoes are counted in the next part.
+    pub seconds: f64,
+    /// Worker threads it ran with: its core-hours are `seconds * threads / 3600`.
+    pub threads: usize,
+}
+
+impl ComputePart {
+    /// This part's core-hours (`seconds * threads / 3600`).
+    pub fn core_hours(&self) -> f64 {
+        self.seconds * self.threads as f64 / 3600.0
+    }
 }
 
 impl Checkpoint {

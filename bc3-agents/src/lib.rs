@@ -37,7 +37,9 @@ pub use agent::{Agent, Alpha, BatchPolicy, CriticEstimates, PendingMetrics, Upda
 pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, measure_bias};
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::SinkMarks;
-pub use checkpoint::{AgentState, Checkpoint, CheckpointError, LoopState, SealError, unseal, write_sealed};
+pub use checkpoint::{
+    AgentState, Checkpoint, CheckpointError, ComputePart, LoopState, SealError, unseal, write_sealed,
+};
 pub use config::{
     ActorBatch, ActorKind, AgentConfig, BiasConfig, ConfigFileError, RunConfig, Temperature, TrainerConfig,
     read_config_table,

@@ -14,7 +14,7 @@ use rand::Rng;
 use crate::agent::Agent;
 use crate::bias::{BiasError, EnvFactory, measure_agent_bias};
 use crate::checkpoint::SinkMarks;
-use crate::checkpoint::{Checkpoint, CheckpointError, LoopState};
+use crate::checkpoint::{Checkpoint, CheckpointError, ComputePart, LoopState};
 use crate::config::TrainerConfig;
 use crate::events::{Event, EventSink};
 use crate::provenance::{BuildInfo, Provenance};
@@ -119,6 +119,11 @@ pub struct Trainer<'a> {
     metrics_every: u64,
     /// The build recorded in each checkpoint's [`Provenance`] (see [`Trainer::set_build`]).
     build: BuildInfo,
+    /// The compute of the processes that ran this run before this one (`None`: not metered,
+    /// a checkpoint written before bc3 recorded it).
+    earlier_compute: Option<Vec<ComputePart>>,
+    /// When this process's part began, and at which env step.
+    part_start: (Instant, u64),
 }
 
 impl<'a> Trainer<'a> {
@@ -159,6 +164,8 @@ impl<'a> Trainer<'a> {
             env_factory: None,
             stop: None,
             metrics_every: 1,
+            earlier_compute: Some(Vec::new()),
+            part_start: (Instant::now(), 0),
         }
     }
 
@@ -206,6 +213,8 @@ impl<'a> Trainer<'a> {
             env_factory: None,
             stop: None,
             metrics_every: 1,
+            earlier_compute: checkpoint.compute,
+            part_start: (Instant::now(), step),
         })
     }
 
@@ -297,7 +306,21 @@ impl<'a> Trainer<'a> {
             outputs: Default::default(),
             kernel: Some(bc3_core::kernels::blas::kernel().to_owned()),
             provenance: Some(Provenance::current(&self.build)),
+            compute: self.compute(),
         }
+    }
+
+    /// The run's compute so far: the earlier processes' parts, then this one's up to now
+    /// (`None` when an earlier part was not metered, so the total would be an undercount).
+    pub fn compute(&self) -> Option<Vec<ComputePart>> {
+        let mut parts = self.earlier_compute.clone()?;
+        parts.push(ComputePart {
+            from_step: self.part_start.1,
+            to_step: self.state.step,
+            seconds: self.part_start.0.elapsed().as_secs_f64(),
+            threads: rayon::current_num_threads(),
+        });
+        Some(parts)
     }
 
     /// Names the build that runs this trainer, recorded in every checkpoint's provenance (the

@@ -8,7 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
-use bc3_agents::{Agent, Checkpoint, EventSink, Fanout, Provenance, RunConfig, TrainError, TrainSummary, Trainer};
+use bc3_agents::{
+    Agent, Checkpoint, ComputePart, EventSink, Fanout, Provenance, RunConfig, TrainError, TrainSummary, Trainer,
+};
 use bc3_core::{Env, write_atomic};
 
 pub use crate::run_config::{apply_override, load_config};
@@ -165,6 +167,7 @@ pub fn train_session(
             started,
             first_step,
             first_update,
+            compute: trainer.compute(),
         },
     )?;
     Ok(SessionOutcome {
@@ -185,6 +188,8 @@ struct Invocation {
     /// Env step and update count at which this invocation began.
     first_step: u64,
     first_update: u64,
+    /// The run's metered compute over all its processes (`None`: an earlier one was not metered).
+    compute: Option<Vec<ComputePart>>,
 }
 
 /// Writes `summary.json` (results, provenance, this invocation's speed) atomically; the final
@@ -215,6 +220,13 @@ fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: 
         "updates_per_s": (summary.updates - at.first_update) as f64 / wall.max(1e-9),
         "threads": rayon::current_num_threads(),
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        // The whole run's compute, every process that ran a part of it (`null`: a part ran on a
+        // bc3 that did not meter it; the report then estimates from this invocation's speed).
+        "compute": at.compute.map(|parts| serde_json::json!({
+            "core_hours": parts.iter().map(ComputePart::core_hours).sum::<f64>(),
+            "seconds": parts.iter().map(|p| p.seconds).sum::<f64>(),
+            "parts": parts,
+        })),
     });
     write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
     Ok(final_eval)

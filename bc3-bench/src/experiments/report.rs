@@ -16,7 +16,7 @@ use crate::experiments::plot::plot_runs;
 use bc3_core::write_atomic;
 use bc3_core::{bootstrap, stats};
 
-use crate::experiments::results::{CellCost, RunResults, algo_order, find_runs};
+use crate::experiments::results::{CellCost, CostBasis, RunResults, algo_order, find_runs};
 
 /// Arguments of `report`.
 #[derive(Debug, Args)]
@@ -251,7 +251,8 @@ fn bias_protocol_line(groups: &[(String, Vec<&RunResults>)]) -> String {
 }
 
 /// What the finished cells cost, in core-hours: the total and each algorithm's mean per cell,
-/// from [`RunResults::cost`] (an estimate: see `core_hours_of`); `None` when no cell says.
+/// from [`RunResults::cost`] (metered, one process's wall time, or extrapolated: see
+/// `core_hours_of`); `None` when no cell can be timed.
 fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
     let plural = |n: usize| if n == 1 { "cell" } else { "cells" };
     let per_algo: Vec<(String, Vec<CellCost>)> = groups
@@ -268,7 +269,8 @@ fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
         format!("the {finished} finished {}", plural(finished))
     } else {
         format!(
-            "the {} of {finished} finished cells whose `summary.json` records its speed",
+            "the {} of {finished} finished cells whose `summary.json` times them (the others are unmetered and \
+             their last invocation ran too few of their steps, or records no speed)",
             costs.len()
         )
     };
@@ -280,10 +282,16 @@ fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
             format!("{name} {:.1} ({} {})", stats::mean(&hours), c.len(), plural(c.len()))
         })
         .collect();
-    let extrapolated = costs.iter().filter(|c| c.extrapolated).count();
+    let extrapolated = costs.iter().filter(|c| c.basis == CostBasis::Extrapolated).count();
+    // Metered and one-process figures are wall-clock measurements; only extrapolation estimates.
+    let how = match extrapolated {
+        0 => "measured",
+        n if n == costs.len() => "estimated",
+        _ => "measured and estimated",
+    };
     let resumed = if extrapolated > 0 {
         format!(
-            " {extrapolated} of the {} {} resumed: {} earlier parts are counted at the last part's speed, \
+            " {extrapolated} of the {} {} resumed unmetered: {} earlier parts are counted at the last part's speed, \
              which makes the figure high where the later part is the slower.",
             costs.len(),
             if costs.len() == 1 { "was" } else { "were" },
@@ -293,7 +301,7 @@ fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
         String::new()
     };
     Some(format!(
-        "Compute (estimated, see above): about **{total:.1} core-hours** for {which}; \
+        "Compute ({how}, see above): about **{total:.1} core-hours** for {which}; \
          per cell, by algorithm: {}.{resumed}",
         parts.join(", ")
     ))
@@ -1366,9 +1374,11 @@ pub fn run(args: &ReportArgs) -> Result<()> {
          - A comparison is **controlled** when the two configs differ only in the critic ensemble (members,\n  \
            bagging, target and actor rules), computed from their config files; otherwise the presets differ\n  \
            in learning rate, temperature or warm-up too, and a gap cannot be laid on the ensemble alone.\n\
-         - Compute is estimated per cell from its `summary.json`: its env steps at the speed of its last\n  \
-           invocation (evaluation and bias measurements included) times its threads, so a resumed run's\n  \
-           earlier parts count at that speed and time a process sat stopped counts.\n\
+         - Compute per cell, in core-hours (wall-clock seconds times threads, evaluation and bias\n  \
+           measurements included, time a process sat stopped too), from its `summary.json`: metered\n  \
+           where every process that ran a part of it recorded its part (`compute`); otherwise estimated\n  \
+           as its env steps at its last invocation's speed, so a resumed run's earlier parts count at\n  \
+           that speed, and a cell whose last invocation ran under a quarter of its steps is left untimed.\n\
          - Published returns (the TD3 paper's Table 1, CleanRL, rl-zoo, Tianshou) are final values after\n  \
            1M steps; none reports returns at these short\n  \
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
@@ -1641,36 +1651,67 @@ mod tests {
         // 200k steps at 25 steps/s on 1 thread: 8000 s = 2.222 core-hours; on 2 threads twice that.
         let whole = core_hours_of(Some(&summary(200_000, 25.0, 1, 8000.0))).unwrap();
         assert!((whole.core_hours - 8000.0 / 3600.0).abs() < 1e-12, "{whole:?}");
-        assert!(!whole.extrapolated);
+        assert_eq!(whole.basis, CostBasis::OneProcess);
         let two = core_hours_of(Some(&summary(200_000, 25.0, 2, 8000.0))).unwrap();
         assert!((two.core_hours - 2.0 * whole.core_hours).abs() < 1e-12);
-        // Resumed at 150k: the last invocation ran 50k steps in 2000 s.
+        // Resumed at 150k: the last invocation ran 50k steps in 2000 s, a quarter: extrapolated.
         let resumed = core_hours_of(Some(&summary(200_000, 25.0, 1, 2000.0))).unwrap();
-        assert!(resumed.extrapolated && (resumed.core_hours - whole.core_hours).abs() < 1e-12);
+        assert!(resumed.basis == CostBasis::Extrapolated && (resumed.core_hours - whole.core_hours).abs() < 1e-12);
+        // Resumed 3k steps before the end (the Humanoid bc3 cells): too short to time the cell.
+        assert_eq!(core_hours_of(Some(&summary(200_000, 6.1, 1, 453.0))), None);
         assert_eq!(core_hours_of(Some(&summary(1, 0.0, 1, 1.0))), None);
         assert_eq!(core_hours_of(None), None);
+        // A metered summary is read as recorded, whatever its last invocation's speed says.
+        let mut metered = summary(200_000, 6.1, 1, 453.0);
+        metered["compute"] = serde_json::json!({"core_hours": 4.25, "seconds": 15300.0, "parts": []});
+        assert_eq!(
+            core_hours_of(Some(&metered)),
+            Some(CellCost {
+                core_hours: 4.25,
+                basis: CostBasis::Metered
+            })
+        );
+        // `null`: an earlier part ran unmetered, so the estimate applies.
+        metered["compute"] = serde_json::Value::Null;
+        assert_eq!(core_hours_of(Some(&metered)), None);
 
         let agent = "members = 2\ntarget_rule = \"min\"";
         let mut a = run("sac", 0, agent, &[]);
         let mut b = run("sac", 1, agent, &[]);
         let mut c = run("td3", 0, agent, &[]);
-        let cost = |h: f64, extrapolated: bool| {
-            Some(CellCost {
-                core_hours: h,
-                extrapolated,
-            })
-        };
-        (a.cost, b.cost, c.cost) = (cost(1.0, false), cost(2.0, true), cost(4.0, false));
-        let line = compute_line(&by_algo(&[a.clone(), b, c.clone()])).unwrap();
-        assert!(line.contains("**7.0 core-hours** for the 3 finished cells"), "{line}");
+        let cost = |h: f64, basis: CostBasis| Some(CellCost { core_hours: h, basis });
+        (a.cost, b.cost, c.cost) = (
+            cost(1.0, CostBasis::OneProcess),
+            cost(2.0, CostBasis::Extrapolated),
+            cost(4.0, CostBasis::Metered),
+        );
+        let line = compute_line(&by_algo(&[a.clone(), b.clone(), c.clone()])).unwrap();
+        assert!(
+            line.starts_with(
+                "Compute (measured and estimated, see above): about **7.0 core-hours** for the 3 finished cells"
+            ),
+            "{line}"
+        );
         assert!(
             line.contains("sac 1.5 (2 cells)") && line.contains("td3 4.0 (1 cell)"),
             "{line}"
         );
-        assert!(line.contains("1 of the 3 were resumed: its earlier parts"), "{line}");
+        assert!(
+            line.contains("1 of the 3 were resumed unmetered: its earlier parts"),
+            "{line}"
+        );
+        assert!(
+            compute_line(&by_algo(&[b]))
+                .unwrap()
+                .starts_with("Compute (estimated, see above)")
+        );
         a.cost = None;
         let partial = compute_line(&by_algo(&[a.clone(), c.clone()])).unwrap();
-        assert!(partial.contains("for the 1 of 2 finished cells whose"), "{partial}");
+        assert!(
+            partial.starts_with("Compute (measured, see above)")
+                && partial.contains("for the 1 of 2 finished cells whose"),
+            "{partial}"
+        );
         assert!(!partial.contains("resumed"), "{partial}");
         assert!(
             compute_line(&by_algo(&[c]))

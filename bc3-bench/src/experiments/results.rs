@@ -33,21 +33,51 @@ pub struct RunResults {
     pub cost: Option<CellCost>,
 }
 
-/// What a cell cost, as its `summary.json` lets one estimate it.
+/// What a cell cost, as its `summary.json` lets one time it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CellCost {
-    /// Core-hours: its env steps at its last invocation's speed times that invocation's threads.
+    /// Core-hours (wall-clock seconds times threads, over 3600).
     pub core_hours: f64,
-    /// Whether the last invocation ran only part of the steps (a resumed run): its earlier parts
-    /// are counted at the later part's speed, usually the slower (longer evaluation episodes).
-    pub extrapolated: bool,
+    /// How they were obtained.
+    pub basis: CostBasis,
 }
 
-/// A cell's compute from its `summary.json`: its env steps at its last invocation's speed
-/// (`env_steps_per_s`, bias measurements and evaluation included) times that invocation's
-/// threads. Time the process sat stopped within the invocation counts: an estimate, not a meter.
+/// Where a cell's core-hours come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CostBasis {
+    /// Summed over the parts every process that ran it recorded (`summary.json`'s `compute`).
+    Metered,
+    /// One process ran it start to end, unmetered: that process's wall time.
+    OneProcess,
+    /// Resumed and unmetered: its env steps at the last process's speed, usually the slower
+    /// (longer evaluation episodes), so the figure is high.
+    Extrapolated,
+}
+
+/// The least share of a cell's steps its last process must have run for that process's speed
+/// to time the whole cell: a shorter last part is dominated by its resume and by the final
+/// evaluation and bias measurement (a 200k Humanoid cell resumed 3k steps before its end ran at
+/// half its real speed), so such a cell is left untimed rather than misstated.
+pub const MIN_TIMED_SHARE: f64 = 0.25;
+
+/// A cell's compute from its `summary.json`: the metered `compute` where every process recorded
+/// its part; else its env steps at its last invocation's speed (`env_steps_per_s`, bias
+/// measurements and evaluation included) times that invocation's threads, `None` when that
+/// invocation ran under [`MIN_TIMED_SHARE`] of the steps. Time a process sat stopped counts:
+/// wall-clock time, not a CPU meter.
 pub fn core_hours_of(summary: Option<&serde_json::Value>) -> Option<CellCost> {
     let summary = summary?;
+    if let Some(hours) = summary
+        .get("compute")
+        .and_then(|c| c.get("core_hours"))
+        .and_then(|h| h.as_f64())
+        .filter(|h| h.is_finite() && *h >= 0.0)
+    {
+        return Some(CellCost {
+            core_hours: hours,
+            basis: CostBasis::Metered,
+        });
+    }
     let steps = summary.get("steps")?.as_f64()?;
     let speed = summary.get("env_steps_per_s")?.as_f64().filter(|s| *s > 0.0)?;
     let threads = summary.get("threads").and_then(|t| t.as_f64()).unwrap_or(1.0);
@@ -55,9 +85,16 @@ pub fn core_hours_of(summary: Option<&serde_json::Value>) -> Option<CellCost> {
         .get("wall_seconds")
         .and_then(|w| w.as_f64())
         .map_or(steps, |w| w * speed);
+    if covered < MIN_TIMED_SHARE * steps {
+        return None;
+    }
     Some(CellCost {
         core_hours: steps / speed * threads / 3600.0,
-        extrapolated: covered < steps - 0.5,
+        basis: if covered < steps - 0.5 {
+            CostBasis::Extrapolated
+        } else {
+            CostBasis::OneProcess
+        },
     })
 }
 

@@ -116,6 +116,7 @@ fn finish_and_check(out: &Path, want: &[(String, String)], what: &str) {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps"], 2400, "{what}");
+    assert_compute_chains(&summary, what);
     // The checkpoint loads: `eval` reads it.
     let o = bc3_bench()
         .arg("eval")
@@ -124,6 +125,29 @@ fn finish_and_check(out: &Path, want: &[(String, String)], what: &str) {
         .output()
         .unwrap();
     assert!(o.status.success(), "{what}: {}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// The metered compute of a finished run: parts that chain from step 0 to its last step (each
+/// resume starts at the step its checkpoint reached), each timed, summing to its core-hours.
+fn assert_compute_chains(summary: &serde_json::Value, what: &str) -> usize {
+    let compute = &summary["compute"];
+    let parts = compute["parts"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{what}: no compute parts in {summary}"));
+    assert!(!parts.is_empty(), "{what}");
+    let mut at = 0;
+    let mut hours = 0.0;
+    for p in parts {
+        assert_eq!(p["from_step"].as_u64(), Some(at), "{what}: {compute}");
+        at = p["to_step"].as_u64().unwrap();
+        let (seconds, threads) = (p["seconds"].as_f64().unwrap(), p["threads"].as_f64().unwrap());
+        assert!(seconds > 0.0 && threads >= 1.0, "{what}: {compute}");
+        hours += seconds * threads / 3600.0;
+    }
+    assert_eq!(at, 2400, "{what}: {compute}");
+    let recorded = compute["core_hours"].as_f64().unwrap();
+    assert!((recorded - hours).abs() < 1e-9, "{what}: {recorded} vs {hours}");
+    parts.len()
 }
 
 fn spawn(out: &Path) -> Child {
@@ -203,6 +227,9 @@ fn sigterm_and_sigusr1_checkpoint_exit_75_and_resume_equal() {
         let summary = run_dir(&out).join("summary.json");
         assert!(!summary.exists(), "{name}: a stopped run must not look finished");
         finish_and_check(&out, &want, name);
+        // The stopped process's part and the resumed one's are both counted.
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        assert_eq!(assert_compute_chains(&summary, name), 2, "{name}");
         std::fs::remove_dir_all(out).ok();
     }
     assert!(

@@ -215,3 +215,36 @@ fn an_env_that_cannot_restore_resumes_at_a_new_episode_from_its_own_seed_stream(
     assert_eq!(state.obs, want);
     assert_ne!(state.obs, checkpoint.state.obs);
 }
+
+#[test]
+fn the_compute_meter_chains_over_resumes_and_stays_unknown_after_an_unmetered_part() {
+    let config = AgentConfig::sac();
+    let (mut a, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let mut trainer = Trainer::new(trainer_config(), a.as_mut(), env.as_mut(), eval_env.as_mut());
+    trainer.run_until(300, &mut MemorySink::default()).unwrap();
+    let checkpoint = trainer.checkpoint();
+    drop(trainer);
+    let first = checkpoint.compute.clone().expect("a fresh run is metered");
+    assert_eq!(first.len(), 1);
+    assert_eq!((first[0].from_step, first[0].to_step), (0, 300));
+    assert!(first[0].seconds > 0.0 && first[0].threads >= 1);
+
+    let (mut b, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let mut resumed = Trainer::resume(checkpoint.clone(), b.as_mut(), env.as_mut(), eval_env.as_mut()).unwrap();
+    resumed.run_until(400, &mut MemorySink::default()).unwrap();
+    let parts = resumed.compute().unwrap();
+    drop(resumed);
+    assert_eq!(parts.len(), 2, "{parts:?}");
+    assert_eq!(parts[0], first[0], "the earlier part is kept as recorded");
+    assert_eq!((parts[1].from_step, parts[1].to_step), (300, 400));
+
+    // A checkpoint written before bc3 metered compute: the total would be an undercount.
+    let unmetered = bc3_agents::Checkpoint {
+        compute: None,
+        ..checkpoint
+    };
+    let (mut c, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let resumed = Trainer::resume(unmetered, c.as_mut(), env.as_mut(), eval_env.as_mut()).unwrap();
+    assert_eq!(resumed.compute(), None);
+    assert_eq!(resumed.checkpoint().compute, None);
+}
