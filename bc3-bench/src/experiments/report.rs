@@ -477,8 +477,10 @@ fn controlled(a: &[&RunResults], b: &[&RunResults]) -> bool {
     same_but_ensemble(a, b, &["seed"])
 }
 
-/// Whether two groups run the same task with the same agent but for [`ENSEMBLE_KEYS`], and the
-/// same `[trainer]` but for `trainer_keys`.
+/// Whether two groups run the same tasks with the same agent but for [`ENSEMBLE_KEYS`], and the
+/// same `[trainer]` but for `trainer_keys`: every run of `a` against every run of `b` on its task
+/// (a multi-task group, or a seed run with another config, is judged by all its runs, not its
+/// first), and both groups cover the same tasks.
 fn same_but_ensemble(a: &[&RunResults], b: &[&RunResults], trainer_keys: &[&str]) -> bool {
     let strip = |t: &toml::Table, keys: &[&str]| -> toml::Table {
         t.iter()
@@ -486,14 +488,16 @@ fn same_but_ensemble(a: &[&RunResults], b: &[&RunResults], trainer_keys: &[&str]
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect()
     };
-    match (a.first(), b.first()) {
-        (Some(x), Some(y)) => {
-            x.env == y.env
-                && strip(&x.agent, &ENSEMBLE_KEYS) == strip(&y.agent, &ENSEMBLE_KEYS)
-                && strip(&x.trainer, trainer_keys) == strip(&y.trainer, trainer_keys)
-        }
-        _ => false,
+    let tasks = |g: &[&RunResults]| g.iter().map(|r| r.env.clone()).collect::<std::collections::BTreeSet<_>>();
+    if a.is_empty() || tasks(a) != tasks(b) {
+        return false;
     }
+    a.iter().all(|x| {
+        b.iter().filter(|y| y.env == x.env).all(|y| {
+            strip(&x.agent, &ENSEMBLE_KEYS) == strip(&y.agent, &ENSEMBLE_KEYS)
+                && strip(&x.trainer, trainer_keys) == strip(&y.trainer, trainer_keys)
+        })
+    })
 }
 
 /// "controlled" or "paper presets" for a comparison of BC3 with `other`.
@@ -2008,6 +2012,19 @@ mod tests {
         let s = run("sac", 1, SAC, &[]);
         assert!(controlled(&[&b], &[&t1]));
         assert!(!controlled(&[&b], &[&s]));
+        // Every run counts, not the group's first: a second seed run with another learning rate
+        // breaks the pair, and so does a second task whose runs differ.
+        let mut odd = run("sac-table1", 2, SAC_T1, &[]);
+        odd.agent.insert("critic_lr".into(), toml::Value::Float(0.01));
+        assert!(!controlled(&[&b], &[&t1, &odd]));
+        assert!(!controlled(&[&b, &b], &[&odd, &t1]));
+        let (mut b_hop, mut t1_hop, mut s_hop) = (b.clone(), t1.clone(), s.clone());
+        (b_hop.env, t1_hop.env, s_hop.env) = ("Hopper-v5".into(), "Hopper-v5".into(), "Hopper-v5".into());
+        assert!(controlled(&[&b, &b_hop], &[&t1, &t1_hop]));
+        assert!(!controlled(&[&b, &b_hop], &[&t1, &s_hop]));
+        // Tasks that only one side ran: nothing to control.
+        assert!(!controlled(&[&b, &b_hop], &[&t1]));
+        assert!(!controlled(&[], &[&t1]));
     }
 
     #[test]
