@@ -262,7 +262,7 @@ pub struct ComputePart {
     pub from_step: u64,
     /// Env step it had reached when this was recorded.
     pub to_step: u64,
-    /// Wall-clock seconds from the process's start (its checkpoint loaded) to `to_step`,
+    /// Wall-clock seconds from the process's trainer start (after its checkpoint loaded) to `to_step`,
     /// evaluation and bias measurements included. Time after a process's last checkpoint is
     /// lost with a kill -9 and not counted; the steps it redoes are counted in the next part.
     pub seconds: f64,

@@ -488,7 +488,11 @@ fn same_but_ensemble(a: &[&RunResults], b: &[&RunResults], trainer_keys: &[&str]
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect()
     };
-    let tasks = |g: &[&RunResults]| g.iter().map(|r| r.env.clone()).collect::<std::collections::BTreeSet<_>>();
+    let tasks = |g: &[&RunResults]| {
+        g.iter()
+            .map(|r| r.env.clone())
+            .collect::<std::collections::BTreeSet<_>>()
+    };
     if a.is_empty() || tasks(a) != tasks(b) {
         return false;
     }
