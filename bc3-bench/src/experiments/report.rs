@@ -240,12 +240,21 @@ fn bias_protocol_line(groups: &[(String, Vec<&RunResults>)]) -> String {
         let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         (lo, hi)
     };
-    let (s_lo, s_hi) = range(rows.iter().map(|b| b.seconds).collect());
-    let (e_lo, e_hi) = range(rows.iter().map(|b| b.env_steps as f64).collect());
+    // "97 s", or "5-657 s" where the rows differ (as rounded).
+    let span = |(lo, hi): (f64, f64)| {
+        let (lo, hi) = (format!("{lo:.0}"), format!("{hi:.0}"));
+        if lo == hi { lo } else { format!("{lo}-{hi}") }
+    };
+    let seconds = span(range(rows.iter().map(|b| b.seconds).collect()));
+    let env_steps = span(range(rows.iter().map(|b| b.env_steps as f64).collect()));
+    let (n, took) = if rows.len() == 1 {
+        ("1 row".to_owned(), "it took")
+    } else {
+        (format!("{} rows", rows.len()), "one took")
+    };
     format!(
-        "Bias measurements: {} rows on {}; one took {s_lo:.0}-{s_hi:.0} s of wall-clock time and \
-         {e_lo:.0}-{e_hi:.0} env steps (a deterministic policy's R rollouts from a pair are one simulation).",
-        rows.len(),
+        "Bias measurements: {n} on {}; {took} {seconds} s of wall-clock time and \
+         {env_steps} env steps (a deterministic policy's R rollouts from a pair are one simulation).",
         sizes.join(", ")
     )
 }
@@ -770,10 +779,11 @@ fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
         format!("All {expected} cells of `{}` are in.", path.display())
     } else {
         format!(
-            "**Incomplete:** {} of the {expected} cells of `{}` have finished; not yet run or cut off: {}. \
+            "**Incomplete:** {} of the {expected} cells of `{}` {} finished; not yet run or cut off: {}. \
              Verdicts below use only the finished cells.",
             expected - missing.len(),
             path.display(),
+            if expected - missing.len() == 1 { "has" } else { "have" },
             missing.join(", ")
         )
     })
@@ -1113,9 +1123,10 @@ fn provenance_line(runs: &[RunResults]) -> String {
     match paths.len() {
         0 => String::new(),
         1 => format!(
-            "Code path: every cell ran on **{}** ({} cells).",
+            "Code path: every cell ran on **{}** ({} {}).",
             paths.keys().next().copied().unwrap_or(""),
-            runs.len()
+            runs.len(),
+            if runs.len() == 1 { "cell" } else { "cells" }
         ),
         _ => {
             let parts: Vec<String> = paths
@@ -1744,11 +1755,18 @@ mod tests {
             a.bias[1].seconds,
             a.bias[1].env_steps,
         ) = (500, 10, 612.6, 300000);
-        let line = bias_protocol_line(&by_algo(&[a]));
+        let line = bias_protocol_line(&by_algo(&[a.clone()]));
         assert_eq!(
             line,
             "Bias measurements: 2 rows on M = 500 pairs x R = 10 rollouts; one took 10-613 s of wall-clock time \
              and 18516-300000 env steps (a deterministic policy's R rollouts from a pair are one simulation)."
+        );
+        // One row: one figure each, not a range of one.
+        a.bias.truncate(1);
+        assert_eq!(
+            bias_protocol_line(&by_algo(&[a])),
+            "Bias measurements: 1 row on M = 500 pairs x R = 10 rollouts; it took 10 s of wall-clock time \
+             and 18516 env steps (a deterministic policy's R rollouts from a pair are one simulation)."
         );
     }
 
