@@ -12,7 +12,8 @@
 //! - [`named_tensors`]: a module's parameters by path, for export.
 //! - [`phase`]: per-phase timers of the training loop (off unless a benchmark turns them on).
 //! - [`stats`]: mean, std, median and 95% intervals, defined once for every report;
-//!   [`bootstrap`]: IQM, stratified bootstrap intervals, probability of improvement, profiles.
+//!   [`bootstrap`]: IQM, stratified bootstrap intervals, probability of improvement, profiles;
+//!   [`permutation`]: the exact permutation test that gates a bootstrap verdict at few seeds.
 //! - [`take_weights`]: [`TakeWeights`], moving weights out so an optimiser steps them in place.
 //! - [`polyak`]: soft and hard target updates for any module.
 //! - [`device`]: run-time backend choice by name.
@@ -34,6 +35,7 @@ pub mod env;
 pub mod kernels;
 pub mod mlp;
 pub mod named_tensors;
+pub mod permutation;
 pub mod phase;
 pub mod polyak;
 pub mod replay;

@@ -3,7 +3,9 @@
 //! section per experiment with its figures (PNG + SVG beside the page), a returns table, the
 //! bias tables, and for each of the paper's claims a verdict computed from the numbers:
 //! "agrees" or "disagrees" when the 95% confidence interval over seeds lies on one side of the
-//! line, "too short to tell" when it straddles it. Nothing here is tuned or entered by hand.
+//! line, "too short to tell" when it straddles it. P(BC3 > X)'s verdict also needs the exact
+//! rank test of the same statistic to reach 5%, which no 2- or 3-seed comparison can. Nothing
+//! here is tuned or entered by hand.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -14,7 +16,7 @@ use clap::Args;
 
 use crate::experiments::plot::plot_runs;
 use bc3_core::write_atomic;
-use bc3_core::{bootstrap, stats};
+use bc3_core::{bootstrap, permutation, stats};
 
 use crate::experiments::results::{CellCost, CostBasis, RunResults, algo_order, find_runs};
 
@@ -426,6 +428,9 @@ fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str) {
         left.len(),
         right.len()
     );
+    // No permutation gate here, unlike P(BC3 > X): relabelling runs between groups whose
+    // biases have opposite signs pulls both means towards 0, so a test of |mean| differences
+    // cannot reject even noiseless biases of +11 and -21 at 5 seeds each (p = 52 / 252).
     let v = if stats::sample_var(left) + stats::sample_var(right) == 0.0 {
         ZERO_VARIANCE
     } else if i.low > 0.0 {
@@ -436,6 +441,30 @@ fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str) {
         "too short to tell (the 95% interval includes 0)"
     };
     (text, v)
+}
+
+/// The level the exact rank test must reach before P(BC3 > X)'s verdict stands (two-sided).
+const PERMUTATION_LEVEL: f64 = 0.05;
+
+/// The verdict where P(BC3 > X)'s bootstrap interval excludes 0.5 but the exact rank test of
+/// the same statistic (Mann-Whitney's, by relabelling) does not reach [`PERMUTATION_LEVEL`]:
+/// at 2 or 3 seeds a side no data can (the least p is 0.2 at 2 and 3 seeds, 0.1 at 3 and 3),
+/// so the percentile interval alone would give verdicts no rank test supports.
+const PERMUTATION_GATE: &str =
+    "too short to tell (the interval excludes 0.5, but the exact rank test does not reach 5%)";
+
+/// The rank test as the page prints it: its p-value, its relabellings, and the least p
+/// these seed counts allow.
+fn permutation_label(t: &permutation::PermutationTest) -> String {
+    match t.relabelling {
+        permutation::Relabelling::Exact { count } => format!(
+            "rank test p = {:.3}, exact over all {count} relabellings, the least p these seeds allow {:.3}",
+            t.p_value, t.least_p_value
+        ),
+        permutation::Relabelling::Random { count } => {
+            format!("rank test p = {:.3}, over {count} random relabellings", t.p_value)
+        }
+    }
 }
 
 /// Random resamples where a bootstrap is not enumerated exactly, and their seed (fixed, so a
@@ -1157,7 +1186,7 @@ fn scores_at(rs: &[&RunResults], envs: &[String], step: u64) -> Vec<Vec<f64>> {
 /// The few-run statistics of Agarwal et al. 2021 (rliable) at the common step: IQM and mean
 /// with stratified bootstrap 95% intervals, P(BC3 > X) with its interval, and a performance
 /// profile figure. Every interval prints its seed count; a verdict only where it excludes the
-/// line (0.5 for P(BC3 > X)).
+/// line (0.5 for P(BC3 > X)) and the rank test agrees ([`PERMUTATION_GATE`]).
 fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], step: u64, stem: &Path) -> Result<()> {
     let mut envs: Vec<String> = groups
         .iter()
@@ -1177,7 +1206,10 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
         md,
         "Few-run statistics at step {step} (Agarwal et al. 2021, as rliable computes them: stratified \
          bootstrap over seeds, exact where there are few; IQM cuts a quarter of the runs at each end, \
-         none of 3).{pooled}\n\n| algorithm | seeds | IQM [95% CI] | mean [95% CI] | resampling |\n|---|---|---|---|---|"
+         none of 3).{pooled} A verdict on P(BC3 > X) needs its 95% interval to exclude 0.5 and the exact \
+         rank test of the same statistic (Mann-Whitney's, by relabelling runs within each task) to reach \
+         p < 0.05, two-sided: at 2 or 3 seeds a side no data can (the least p is printed), so those say \
+         \"too short to tell\".\n\n| algorithm | seeds | IQM [95% CI] | mean [95% CI] | resampling |\n|---|---|---|---|---|"
     );
     let scores: Vec<(String, Vec<Vec<f64>>)> = groups
         .iter()
@@ -1251,23 +1283,36 @@ fn few_run_statistics(md: &mut String, groups: &[(String, Vec<&RunResults>)], st
                 BOOTSTRAP_RESAMPLES,
                 BOOTSTRAP_SEED,
             );
+            // The rank test of the same statistic gates the interval's verdict (see
+            // PERMUTATION_GATE).
+            let t = permutation::permutation_test(
+                x,
+                y,
+                &bootstrap::probability_of_improvement,
+                0.5,
+                BOOTSTRAP_RESAMPLES,
+                BOOTSTRAP_SEED,
+            );
             let v = if nx < 2 || ny < 2 {
                 NEEDS_SEEDS
+            } else if !(p.low > 0.5 || p.high < 0.5) {
+                "too short to tell (the 95% interval includes 0.5)"
+            } else if t.p_value.is_nan() || t.p_value >= PERMUTATION_LEVEL {
+                PERMUTATION_GATE
             } else if p.low > 0.5 {
                 "BC3 better: agrees"
-            } else if p.high < 0.5 {
-                "BC3 worse: disagrees"
             } else {
-                "too short to tell (the 95% interval includes 0.5)"
+                "BC3 worse: disagrees"
             };
             let _ = writeln!(
                 md,
-                "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}; {kind}) → **{v}**",
+                "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}; {}; {kind}) → **{v}**",
                 bc3_label(bc3_name),
                 p.estimate,
                 p.low,
                 p.high,
-                resampling_label(p.resampling)
+                resampling_label(p.resampling),
+                permutation_label(&t)
             );
         }
     }
@@ -1942,13 +1987,49 @@ mod tests {
         // Each comparison says whether it is controlled (here the configs differ only in the ensemble).
         let p_line = md.lines().find(|l| l.starts_with("- P(BC3 (bc3-k2) > sac)")).unwrap();
         assert!(
-            p_line.contains("seeds; exact bootstrap, all 729 resamples; controlled)"),
+            p_line.contains(
+                "seeds; exact bootstrap, all 729 resamples; rank test p = 0.100, exact over all 20 \
+                 relabellings, the least p these seeds allow 0.100; controlled)"
+            ),
             "{p_line}"
         );
+        // 3 seeds wholly above 3 others: the interval is [1.00, 1.00], the rank test's p 0.1.
+        assert!(p_line.ends_with(&format!("**{PERMUTATION_GATE}**")), "{p_line}");
         assert!(
             md.contains("  - vs sac (controlled: the two differ only in the critic ensemble): "),
             "{md}"
         );
+    }
+
+    #[test]
+    fn a_probability_of_improvement_verdict_needs_the_permutation_test_as_well() {
+        let dir = tempfile::tempdir().unwrap();
+        let p_line = |seeds: u64| {
+            let mut runs = Vec::new();
+            for s in 0..seeds {
+                let x = s as f64;
+                runs.push(ablation_run("bc3", s, 5, "independent", 100_000, 300.0 + x, 3.0));
+                let mut r = ablation_run("sac", s, 2, "shared", 100_000, 200.0 + x, 1.0);
+                r.agent.insert("target_rule".into(), "min".into());
+                runs.push(r);
+            }
+            let mut md = String::new();
+            section(&mut md, "p", &runs, dir.path(), dir.path()).unwrap();
+            md.lines().find(|l| l.starts_with("- P(BC3 > sac)")).unwrap().to_owned()
+        };
+        // 5 seeds wholly above 5 others: the interval excludes 0.5 and p = 2 / 252.
+        let five = p_line(5);
+        assert!(five.contains("= 1.00 [1.00, 1.00] (n = 5 and 5 seeds"), "{five}");
+        assert!(
+            five.contains("rank test p = 0.008, exact over all 252 relabellings"),
+            "{five}"
+        );
+        assert!(five.ends_with("**BC3 better: agrees**"), "{five}");
+        // The same at 2 seeds a side: p = 2 / 6, the interval alone would have said "better".
+        let two = p_line(2);
+        assert!(two.contains("= 1.00 [1.00, 1.00] (n = 2 and 2 seeds"), "{two}");
+        assert!(two.contains("rank test p = 0.333"), "{two}");
+        assert!(two.ends_with(&format!("**{PERMUTATION_GATE}**")), "{two}");
     }
 
     #[test]
