@@ -305,7 +305,7 @@ fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<String> {
             " {extrapolated} of the {} {} resumed unmetered: {} earlier parts are counted at the last part's speed, \
              which makes the figure high where the later part is the slower.",
             costs.len(),
-            if costs.len() == 1 { "was" } else { "were" },
+            if extrapolated == 1 { "was" } else { "were" },
             if extrapolated == 1 { "its" } else { "their" }
         )
     } else {
@@ -1761,7 +1761,7 @@ mod tests {
             "{line}"
         );
         assert!(
-            line.contains("1 of the 3 were resumed unmetered: its earlier parts"),
+            line.contains("1 of the 3 was resumed unmetered: its earlier parts"),
             "{line}"
         );
         assert!(
