@@ -1,7 +1,9 @@
 //! All-or-nothing file writes for every file a run keeps (checkpoints, configs, summaries,
 //! plots, exports): the bytes go to a temporary file in the same directory, are flushed to
 //! disk, and the file is renamed over the target. A crash or a full disk leaves the previous
-//! file intact and no temporary behind.
+//! file intact and no temporary behind. The file gets the mode a plain `File::create` would give
+//! it: a new file 0666 less the process's umask (0644 under the usual 022, so a lab sharing a run
+//! directory can read it), a replaced file its old mode; not the temporary file's private 0600.
 
 use std::fs;
 use std::io::{self, Write};
@@ -33,7 +35,14 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&mut fs::File) -> io::R
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(error)?;
-    let mut tmp = tempfile::Builder::new()
+    let mut builder = tempfile::Builder::new();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // What `open(O_CREAT, 0666)` gives: the kernel applies the umask to it.
+        builder.permissions(fs::Permissions::from_mode(0o666));
+    }
+    let mut tmp = builder
         .prefix(&format!(
             ".{}.",
             path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
@@ -41,6 +50,10 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&mut fs::File) -> io::R
         .suffix(".tmp")
         .tempfile_in(dir)
         .map_err(error)?;
+    // A replaced file keeps its mode, as `File::create` (which truncates in place) would.
+    if let Ok(old) = fs::metadata(path) {
+        fs::set_permissions(tmp.path(), old.permissions()).map_err(error)?;
+    }
     write(tmp.as_file_mut()).map_err(error)?;
     tmp.as_file().sync_all().map_err(error)?;
     tmp.persist(path).map_err(|e| error(e.error))?;
@@ -74,5 +87,39 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 1, "no temporary left behind: {names:?}");
+    }
+
+    /// New files get 0666 less the umask (what `File::create` gives), under 022 and under 077
+    /// alike, and a replaced file keeps its mode. The umask is the process's, so both cases run
+    /// in this one test and the old mask is restored.
+    #[cfg(unix)]
+    #[test]
+    fn files_get_the_mode_a_plain_create_gives() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        for (mask, expected) in [(0o022, 0o644), (0o077, 0o600)] {
+            // SAFETY: umask only swaps the process's file-creation mask; it cannot fail.
+            let old = unsafe { libc::umask(mask) };
+            let path = dir.path().join(format!("new-{mask:o}.json"));
+            let written = write_atomic(&path, b"{}");
+            let plain = dir.path().join(format!("plain-{mask:o}"));
+            let created = fs::File::create(&plain).map(|_| mode(&plain));
+            // SAFETY: as above.
+            unsafe { libc::umask(old) };
+            written.unwrap();
+            assert_eq!(mode(&path), expected, "umask {mask:o}");
+            assert_eq!(
+                mode(&path),
+                created.unwrap(),
+                "same as File::create under umask {mask:o}"
+            );
+        }
+        let path = dir.path().join("kept.csv");
+        write_atomic(&path, b"a").unwrap();
+        fs::set_permissions(&path, fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&path, b"b").unwrap();
+        assert_eq!(mode(&path), 0o640, "a replaced file keeps its mode");
+        assert_eq!(fs::read(&path).unwrap(), b"b");
     }
 }
