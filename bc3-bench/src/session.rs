@@ -1,7 +1,8 @@
 //! One training invocation into a run directory, whoever drives it: `bc3-bench train` and the
 //! Python package's `Agent.learn` both call [`train_session`], so both write the same files
-//! (resolved `config.toml` aside, which the caller writes: CSVs, `checkpoints/last.bc3`,
-//! `run.rrd`, `summary.json`) and resume the same way.
+//! (CSVs, `checkpoints/last.bc3`, `run.rrd`, `summary.json`) and resume the same way. A new run's
+//! resolved `config.toml` is the caller's to write; a resumed one's is rewritten here once the
+//! checkpoint's trainer settings have won, so that the file records what ran.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -50,6 +51,10 @@ where
         .install(f)
 }
 
+/// Where a session's warnings go (e.g. Python's `warnings` module); `None` in
+/// [`SessionOptions::warn`] prints them to stderr.
+pub type WarningSink = Box<dyn FnMut(String) + Send>;
+
 /// Builds a fresh env of the run's task on demand (the bias experiment's rollout lanes).
 pub type EnvFactory = Box<dyn Fn() -> std::result::Result<Box<dyn Env>, String> + Send + Sync>;
 
@@ -67,6 +72,8 @@ pub struct SessionOptions {
     pub stop: Arc<AtomicBool>,
     /// Fresh envs for the bias experiment (`None`: a run with `trainer.bias_every > 0` fails).
     pub env_factory: Option<EnvFactory>,
+    /// Receives the session's warnings (a resume on another build); `None`: stderr.
+    pub warn: Option<WarningSink>,
 }
 
 /// What a finished invocation left in the run directory.
@@ -94,13 +101,16 @@ pub fn train_session(
 ) -> Result<SessionOutcome> {
     let checkpoint_path = run_dir.checkpoint();
     let provenance = Provenance::current(&this_build());
+    let mut warn = options
+        .warn
+        .unwrap_or_else(|| Box::new(|warning| eprintln!("warning: {warning}")));
     // The checkpoint's provenance when this invocation resumed one (summary.json records both).
     let mut resumed_from: Option<Provenance> = None;
     let mut trainer = if options.resume {
         let checkpoint = Checkpoint::load(&checkpoint_path)?;
         let written = checkpoint.provenance();
         if let Some(warning) = Provenance::resume_warning(&written, &provenance) {
-            eprintln!("warning: {warning}");
+            warn(warning);
         }
         resumed_from = Some(written);
         // Rows written after the checkpoint are written again from it: cut them first.
@@ -109,6 +119,13 @@ pub fn train_session(
         }
         let mut t = Trainer::resume(checkpoint, agent, env, eval_env)?;
         t.set_total_steps(run.trainer.total_steps);
+        // The checkpoint's trainer settings won (the caller's `total_steps` aside): record those.
+        let settled = RunConfig {
+            trainer: t.config().clone(),
+            ..run.clone()
+        };
+        let toml = toml::to_string_pretty(&settled).context("serialising the resumed run's config")?;
+        write_atomic(&run_dir.config(), toml.as_bytes())?;
         // Always said (batch logs too: the SLURM test reads it from a requeued cell's log).
         eprintln!("resuming {} at step {}", run_dir.path().display(), t.step());
         t

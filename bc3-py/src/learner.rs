@@ -5,7 +5,9 @@
 //! `learn` trains on a worker thread detached from the interpreter while the calling thread
 //! polls Python's signal handlers every 20 ms: Ctrl-C (or the SIGTERM handler the Python side
 //! installs) sets the trainer's stop flag, the trainer writes its checkpoint at the next step
-//! boundary, and the handler's exception is raised after that.
+//! boundary, and the handler's exception is raised after that. The session's warnings (a
+//! resume on another build) reach Python's `warnings` module on the calling thread, where a
+//! notebook shows them; an exception an env raised is raised, even from the run's last reset.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,7 +19,7 @@ use bc3_bench::session::{RerunMode, RunDir, RunLock, SessionOptions, Stopped, tr
 use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -65,6 +67,22 @@ struct LearnerState {
     action_space: BoxSpace,
     /// Env steps trained so far (from the run directory's checkpoint or the last `learn`).
     steps: u64,
+}
+
+/// Issues `message` through Python's `warnings` module (a `UserWarning`), which raises when the
+/// user's filters turn warnings into errors.
+fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
+    let text = std::ffi::CString::new(message.replace('\0', " ")).map_err(value_error)?;
+    PyErr::warn(py, &py.get_type::<PyUserWarning>(), &text, 1)
+}
+
+/// The message a panicked thread left (its payload, when it is a string).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into())
 }
 
 /// An agent with its run: `learn`, `predict`, `save`, `load`.
@@ -162,6 +180,7 @@ impl Learner {
             run.env = id;
             check_python_env_config(&run)?;
         }
+        // Its warnings are about `total_steps`, which `learn` sets: `learn` issues them.
         run.validate().map_err(PyValueError::new_err)?;
         let dev = device_by_name(device).map_err(value_error)?;
         let mut agent = AgentBuilder::new(run.agent.clone())
@@ -213,14 +232,19 @@ impl Learner {
         let rerun: RerunMode = rerun.parse().map_err(PyValueError::new_err)?;
         let mut run = state.run.clone();
         run.trainer.total_steps = total_steps;
-        run.validate().map_err(PyValueError::new_err)?;
+        for warning in run.validate().map_err(PyValueError::new_err)? {
+            warn(py, &warning)?;
+        }
         std::fs::create_dir_all(run_dir.join("checkpoints"))
             .map_err(|e| PyRuntimeError::new_err(format!("creating {}: {e}", run_dir.display())))?;
         let _lock = RunLock::acquire(&run_dir).map_err(|e| runtime_error(&e))?;
         let dir = RunDir::new(&run_dir);
         let resume = dir.has_checkpoint();
-        let toml = toml::to_string_pretty(&run).map_err(value_error)?;
-        write_atomic(&dir.config(), toml.as_bytes()).map_err(value_error)?;
+        if !resume {
+            // A resumed run's config is written by the session once the checkpoint's settings won.
+            let toml = toml::to_string_pretty(&run).map_err(value_error)?;
+            write_atomic(&dir.config(), toml.as_bytes()).map_err(value_error)?;
+        }
         let device = device_by_name(&state.device).map_err(value_error)?;
         let errors = ErrorSlot::default();
         let (mut env, mut eval_env): (Box<dyn Env>, Box<dyn Env>) = match &state.source {
@@ -249,6 +273,9 @@ impl Learner {
             _ => None,
         };
         let stop = Arc::new(AtomicBool::new(false));
+        // Warnings from the training thread, issued on this one (which holds the interpreter).
+        let warnings: Arc<Mutex<Vec<String>>> = Arc::default();
+        let sink = Arc::clone(&warnings);
         let options = SessionOptions {
             resume,
             rerun,
@@ -256,6 +283,9 @@ impl Learner {
             metrics_every: bc3_agents::Trainer::default_metrics_every(&device),
             stop: Arc::clone(&stop),
             env_factory,
+            warn: Some(Box::new(move |w| {
+                sink.lock().unwrap_or_else(|p| p.into_inner()).push(w)
+            })),
         };
         let threads = state.threads;
         let agent = state.agent.as_mut();
@@ -271,8 +301,21 @@ impl Learner {
                 })
             });
             let mut signal: Option<PyErr> = None;
+            let issue_warnings = |py: Python<'_>, signal: &mut Option<PyErr>| {
+                let pending = std::mem::take(&mut *warnings.lock().unwrap_or_else(|p| p.into_inner()));
+                for w in pending {
+                    // A filter that makes warnings errors stops the run like a signal does.
+                    if let Err(e) = warn(py, &w)
+                        && signal.is_none()
+                    {
+                        stop.store(true, Ordering::SeqCst);
+                        *signal = Some(e);
+                    }
+                }
+            };
             while !worker.is_finished() {
                 py.detach(|| std::thread::sleep(Duration::from_millis(20)));
+                issue_warnings(py, &mut signal);
                 if signal.is_none()
                     && let Err(e) = py.check_signals()
                 {
@@ -280,9 +323,13 @@ impl Learner {
                     signal = Some(e);
                 }
             }
-            let outcome = worker
-                .join()
-                .unwrap_or_else(|_| Err(anyhow::anyhow!("the training thread panicked")));
+            let outcome = worker.join().unwrap_or_else(|payload| {
+                Err(anyhow::anyhow!(
+                    "the training thread panicked: {}",
+                    panic_message(payload.as_ref())
+                ))
+            });
+            issue_warnings(py, &mut signal);
             (outcome, signal)
         });
         drop(env);
@@ -303,6 +350,13 @@ impl Learner {
                 return Err(runtime_error(&e));
             }
         };
+        // An env's exception after its last step (the final reset, parked by the env since
+        // `reset` cannot fail in the trait): the run's files are written; raise it all the same.
+        if let Some(err) = errors.take() {
+            state.run = run;
+            state.steps = outcome.summary.steps;
+            return Err(err);
+        }
         // A signal that came after the last step: the run is complete, raise it anyway.
         if let Some(signal) = signal {
             return Err(signal);

@@ -109,6 +109,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
         env_factory: Some(Box::new(move || {
             make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
         })),
+        warn: None,
     };
     let outcome = train_session(&run_dir, &run, agent.as_mut(), env.as_mut(), eval_env.as_mut(), options)?;
     let final_eval = outcome
