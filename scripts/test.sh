@@ -1,25 +1,36 @@
 #!/usr/bin/env bash
-# The whole test suite: bootstraps MuJoCo, the rerun CLI (to verify .rrd files) and a Vulkan
-# driver if needed, checks formatting and lints, then runs every test of the workspace (unit,
-# integration, doc-tests) in the one release profile, in two builds that share a target dir,
-# and the Python package's tests between them:
+# The test suite: bootstraps MuJoCo and the rerun CLI (to verify .rrd files) if needed, checks
+# formatting and lints, then runs every test of the workspace (unit, integration, doc-tests) in
+# the one release profile, and the Python package's tests:
 #   1. the CPU build (flex + ndarray: what `scripts/run.sh` and `cargo bc3` build), every test;
 #   2. the Python package: scripts/test_python.sh (a fresh venv, `pip install ./bc3-py[test]`,
-#      pytest on bc3-py/tests);
+#      pytest on bc3-py/tests).
+#   scripts/test.sh --gpu adds (what .ci/run runs, so every landing tests the wgpu path):
 #   3. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
 #      the NdArray backend, which its tests do not use and which would cost ~3 min to compile a
 #      second time), only the two GPU test binaries (`gpu`, `gpu_train`), on whatever Vulkan
-#      driver there is: lavapipe, Mesa's software one, where no GPU is. The two binaries run
-#      side by side. Cargo keeps both builds, so later runs rebuild neither.
-# Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the GPU
-# and Python stages then run only with BC3_GPU_TESTS=1.
+#      driver there is (bootstrapping Mesa's software one, lavapipe, where no GPU is). The two
+#      binaries run side by side. Cargo keeps both builds, so later runs rebuild neither. It is
+#      most of a run from nothing: a second build of burn's GPU stack, and lavapipe's kernel
+#      compiles.
+# Extra arguments go to the CPU run's `cargo test` (e.g. `scripts/test.sh resume::`); the Python
+# stage (and, with --gpu, the GPU stage) then runs only with BC3_GPU_TESTS=1.
 set -euo pipefail
+gpu=0
+if [ "${1:-}" = "--gpu" ]; then
+  gpu=1
+  shift
+fi
+stages=2
+if [ "$gpu" = 1 ]; then stages=3; fi
+# Each stage's start, in seconds since this script began (the test command's time, by stage).
+stage() { echo "test.sh: [${SECONDS}s] stage $1 of $stages, $2" >&2; }
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh" --rerun
 cd "$root"
 cargo fmt --all -- --check
 # Lints as errors (the workspace's [workspace.lints]: docs on public items, documented unsafe),
-# on the CPU build's sources (code behind the GPU features is type-checked by stage 3's build).
+# on the CPU build's sources (code behind the GPU features is type-checked by --gpu's stage 3).
 # In the release profile, so that the proc macros and build scripts run.sh's build compiled serve
 # the lints too (in the dev profile clippy compiles every one of them again); no code of the
 # workspace depends on debug assertions, so both profiles lint the same code.
@@ -43,16 +54,20 @@ if slurm_env="$("$root/scripts/slurm_local.sh" start)"; then
 else
   echo "test.sh: no local SLURM (see the message above); the SLURM test will skip" >&2
 fi
-echo "test.sh: stage 1 of 3, the CPU build" >&2
+stage 1 "the CPU build"
 # Without bc3-py, which has no Rust tests: maturin builds it in the Python stage with its own
 # pyo3 configuration (PYO3_CONFIG_FILE), and building it here too would rebuild pyo3 in each.
 cargo test --release --workspace --exclude bc3-py "$@"
 if [ "$#" -gt 0 ] && [ "${BC3_GPU_TESTS:-0}" != 1 ]; then
-  echo "test.sh: filtered run: Python and GPU stages skipped (BC3_GPU_TESTS=1 runs them)" >&2
+  echo "test.sh: filtered run: the Python (and GPU) stages skipped (BC3_GPU_TESTS=1 runs them)" >&2
   exit 0
 fi
-echo "test.sh: stage 2 of 3, the Python package (pip install ./bc3-py in a fresh venv, pytest)" >&2
+stage 2 "the Python package (pip install ./bc3-py in a fresh venv, pytest)"
 "$root/scripts/test_python.sh"
+if [ "$gpu" != 1 ]; then
+  echo "test.sh: [${SECONDS}s] done (the GPU variant's tests: scripts/test.sh --gpu)" >&2
+  exit 0
+fi
 # Mesa's Vulkan loader wants a runtime directory (else it prints an error per device it opens).
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/bc3-xdg-$(id -u)}"
 mkdir -p -m 700 "$XDG_RUNTIME_DIR"
@@ -62,7 +77,7 @@ else
   echo "test.sh: no Vulkan driver (see the message above); the GPU tests will skip" >&2
   export BC3_NO_VULKAN=1
 fi
-echo "test.sh: stage 3 of 3, the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests" >&2
+stage 3 "the GPU variant (--no-default-features --features bc3-core/wgpu): the GPU tests"
 gpu_tests=(cargo test --release --workspace --no-default-features --features bc3-core/wgpu)
 "${gpu_tests[@]}" --test gpu --test gpu_train --no-run
 # The two GPU test binaries run side by side. lavapipe compiles each new kernel with LLVM on the
@@ -85,3 +100,4 @@ if [ "$gpu_status" != 0 ] || [ "$train_status" != 0 ]; then
   echo "test.sh: the GPU tests failed (gpu: exit $gpu_status, gpu_train: exit $train_status)" >&2
   exit 1
 fi
+echo "test.sh: [${SECONDS}s] done" >&2

@@ -107,7 +107,7 @@ fn every_readme_command_runs_at_reduced_steps() {
         let words: Vec<&str> = line.split_whitespace().collect();
         match words.as_slice() {
             // The test command: CI runs it (.ci/run), this test is part of it.
-            ["scripts/test.sh"] => {}
+            ["scripts/test.sh"] | ["scripts/test.sh", "--gpu"] => {}
             // `scripts/run.sh` alone: its two commands (scripts/run.sh), at reduced steps.
             ["scripts/run.sh"] => {
                 let train = [
