@@ -4,8 +4,8 @@
 //!
 //! For the crates that ship a binary (bc3-bench, bc3-py) it also records the build's git commit
 //! as `BC3_BUILD_COMMIT` (`+dirty` when tracked files differed from it), which every checkpoint
-//! and `summary.json` carries. Only those crates watch `.git`, so a commit rebuilds the leaf
-//! crate alone.
+//! and `summary.json` carries. Only those crates watch `.git` and the tracked files, so a commit
+//! or an edit rebuilds the leaf crate alone.
 use std::process::Command;
 
 fn main() {
@@ -23,8 +23,10 @@ fn main() {
     }
 }
 
-/// `git rev-parse HEAD` (+`+dirty`), or `unknown` outside a checkout or without git; asks cargo
-/// to rerun when HEAD or the index moves.
+/// `git rev-parse HEAD` (+`+dirty` when a tracked file differs from it, staged or not), or
+/// `unknown` outside a checkout or without git. Asks cargo to rerun when HEAD, the index or the
+/// refs move, and when any tracked file changes: an edit that is never staged makes the build
+/// `+dirty` too, and undoing it makes it clean again.
 fn build_commit() -> String {
     let git = |args: &[&str]| {
         Command::new("git")
@@ -32,7 +34,7 @@ fn build_commit() -> String {
             .output()
             .ok()
             .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
     };
     println!("cargo::rerun-if-env-changed=BC3_BUILD_COMMIT");
     if let Ok(commit) = std::env::var("BC3_BUILD_COMMIT") {
@@ -41,6 +43,7 @@ fn build_commit() -> String {
     let Some(git_dir) = git(&["rev-parse", "--absolute-git-dir"]) else {
         return "unknown".to_owned();
     };
+    let git_dir = git_dir.trim();
     // Only files that exist: cargo reruns a build script on every build for a missing one.
     for watched in ["HEAD", "index", "logs/HEAD", "packed-refs"] {
         let path = format!("{git_dir}/{watched}");
@@ -48,9 +51,27 @@ fn build_commit() -> String {
             println!("cargo::rerun-if-changed={path}");
         }
     }
+    if let Some(top) = git(&["rev-parse", "--show-toplevel"])
+        && let Some(files) = git(&["ls-files", "-z"])
+    {
+        let top = std::path::Path::new(top.trim());
+        for file in files.split('\0').filter(|f| !f.is_empty()) {
+            let path = top.join(file);
+            // A tracked file deleted in the work tree is in git status already; watching a
+            // missing path would rerun this script on every build.
+            if path.exists() {
+                println!("cargo::rerun-if-changed={}", path.display());
+            }
+        }
+    }
     let Some(commit) = git(&["rev-parse", "HEAD"]) else {
         return "unknown".to_owned();
     };
-    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
-    if dirty { format!("{commit}+dirty") } else { commit }
+    let commit = commit.trim();
+    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.trim().is_empty());
+    if dirty {
+        format!("{commit}+dirty")
+    } else {
+        commit.to_owned()
+    }
 }

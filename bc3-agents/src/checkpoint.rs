@@ -1,7 +1,7 @@
 //! Full resume state, written atomically: networks, targets, optimiser moments, temperature,
 //! replay buffer, every RNG stream, counters, the env's simulator state and the config.
 //!
-//! File layout: `BC3CKPT4` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
+//! File layout: `BC3CKPT5` magic, payload length (u64 LE), CRC-32 of the payload (u32 LE),
 //! then the payload: the typed [`Checkpoint`] record as MessagePack (`rmp-serde`, a maintained,
 //! self-describing serde format, so configs with tagged enums are stored as themselves), with
 //! each network and optimiser as burn's own record bytes (burnpack). A truncated or corrupted
@@ -9,10 +9,19 @@
 //! with a message saying how to go on.
 //!
 //! Compatibility from format 4 on: a checkpoint written by this version loads in every later
-//! one. A change to the layout gets a new magic, and [`Checkpoint::load`] keeps reading the
-//! previous magic and migrating its record (new fields with `#[serde(default)]` need no new
-//! format at all: that is how the provenance fields came in, so format-4 files written before
-//! them load with their provenance unknown, and a resume from them warns).
+//! one. Every change to the layout gets a new magic and a migration: [`Checkpoint::load`] reads
+//! format 4 through its frozen record ([`format4`]) and [`format4::migrate`] turns it into
+//! today's, field by field; a file of a newer format is refused naming it. Format 5 (2026-12-24)
+//! records every part of a run (each process that ran some of its steps) with its own provenance
+//! and compute ([`RunPart`]), where format 4 kept only the last writer's provenance.
+//!
+//! Unknown fields: one policy for every struct a checkpoint holds (this file's, the configs,
+//! [`Provenance`], bc3-core's `ReplayBuffer` and `SimState`): an unknown field is refused, as a
+//! sign of a newer writer or a damaged file, never dropped. So a newer writer cannot add a field
+//! to an existing format: it writes a new format, which this reader refuses by its magic with the
+//! fix (use the newer bc3). A field is never defaulted in the current format: the frozen format-4
+//! record defaults the fields its writers added along the way (provenance, compute, rule names),
+//! and its migration fills them.
 //!
 //! `tests/fixtures/checkpoints/*-format4*.bc3` are checkpoints committed when format 4 was
 //! current, and the `checkpoint_fixture` test reads them in two kinds of test. The first checks
@@ -42,9 +51,14 @@ use serde_bytes::ByteBuf;
 use crate::config::{AgentConfig, TrainerConfig};
 use crate::provenance::Provenance;
 
-const MAGIC: &[u8; 8] = b"BC3CKPT4";
+pub mod format4;
+
+/// This format's magic: format 5.
+const MAGIC: &[u8; 8] = b"BC3CKPT5";
 /// Formats 1-3 (bincode 1.3, unmaintained): refused with a message, see [`Checkpoint::load`].
 const OLD_MAGICS: [&[u8; 8]; 3] = [b"BC3CKPT1", b"BC3CKPT2", b"BC3CKPT3"];
+/// The magics' common stem: a file with it and another number is of another bc3 format.
+const MAGIC_STEM: &[u8; 7] = b"BC3CKPT";
 
 /// How far each output file of a run reached at a checkpoint: `file name -> byte length`.
 pub type SinkMarks = std::collections::BTreeMap<String, u64>;
@@ -76,7 +90,8 @@ pub enum CheckpointError {
 }
 
 /// An agent's learnable and random state, backend-independent.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AgentState {
     /// The config the agent was built from.
     pub config: AgentConfig,
@@ -94,8 +109,7 @@ pub struct AgentState {
     pub updates: u64,
     /// Each aggregation rule's own [`bc3_core::Aggregate::name`] (`target`, `actor`) as the run
     /// used it: a resume whose rule names itself otherwise (another rule under the config's
-    /// name, or a rule set on the builder) is refused. Empty in checkpoints written before.
-    #[serde(default)]
+    /// name, or a rule set on the builder), or whose checkpoint names none, is refused.
     pub rules: BTreeMap<String, String>,
 }
 
@@ -203,7 +217,8 @@ pub fn load_optimizer(
 }
 
 /// Where the loop stood: enough to continue the same run.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LoopState {
     /// Env steps done.
     pub step: u64,
@@ -225,6 +240,7 @@ pub struct LoopState {
 
 /// Everything a resumed run needs.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Checkpoint {
     /// Env id.
     pub env: String,
@@ -239,24 +255,26 @@ pub struct Checkpoint {
     /// How far each run file reached when this checkpoint was written ([`crate::EventSink::sync`]):
     /// a resume cuts the files back to these lengths before appending.
     pub outputs: SinkMarks,
-    /// The matrix-product kernel the run used when this was written (`MKL`, `gemm crate`;
-    /// [`bc3_core::kernels::blas::kernel`]): a run resumed under another one is not bit-identical to
-    /// one that never stopped. `None` in checkpoints written before bc3 recorded it.
-    #[serde(default)]
-    pub kernel: Option<String>,
-    /// What produced this checkpoint (build, kernel code path, CPU). `None` in checkpoints
-    /// written before bc3 recorded it: [`Checkpoint::provenance`] then reads it as unknown.
-    #[serde(default)]
-    pub provenance: Option<Provenance>,
-    /// The run's compute up to this checkpoint, one part per process that ran it. `None` in
-    /// checkpoints written before bc3 metered it: the run's earlier compute is then unknown.
-    #[serde(default)]
-    pub compute: Option<Vec<ComputePart>>,
+    /// Every part of the run so far, oldest first, one per process that ran some of its steps;
+    /// the last is the process that wrote this file. Never empty.
+    pub parts: Vec<RunPart>,
+}
+
+/// One process's part of a run: what ran it and what it cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunPart {
+    /// The build, kernel code path and CPU of the process ([`Provenance::unknown`] fields for
+    /// the parts a format-4 checkpoint did not record: all but its last writer's).
+    pub provenance: Provenance,
+    /// Its steps and wall time; `None` for a part run by a bc3 that did not meter it.
+    pub compute: Option<ComputePart>,
 }
 
 /// One process's share of a run's compute: the env steps it ran and the wall-clock time it took,
 /// so that a run resumed over several sessions still says what it cost.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ComputePart {
     /// Env step the process started at.
     pub from_step: u64,
@@ -278,12 +296,17 @@ impl ComputePart {
 }
 
 impl Checkpoint {
-    /// This checkpoint's provenance, with every field it predates [`crate::provenance::UNKNOWN`]
-    /// (the kernel name is known from format 4's first files on).
+    /// The provenance of the process that wrote this checkpoint (its last part's).
     pub fn provenance(&self) -> Provenance {
-        self.provenance
-            .clone()
-            .unwrap_or_else(|| Provenance::unknown(self.kernel.as_deref()))
+        self.parts
+            .last()
+            .map_or_else(|| Provenance::unknown(None), |p| p.provenance.clone())
+    }
+
+    /// The run's metered compute, every part's; `None` when a part was not metered (the total
+    /// would be an undercount).
+    pub fn compute(&self) -> Option<Vec<ComputePart>> {
+        self.parts.iter().map(|p| p.compute.clone()).collect()
     }
 
     /// Writes the checkpoint to `path` atomically ([`bc3_core::write_atomic_with`]): a crash
@@ -311,16 +334,34 @@ impl Checkpoint {
         };
         if let Some(old) = OLD_MAGICS.iter().position(|m| bytes.starts_with(*m)) {
             return Err(CheckpointError::Incompatible(format!(
-                "{} is checkpoint format {} (bincode, written by bc3 before 2026-12-15); this bc3 reads                  format 4 only: finish that run with the bc3 version that wrote it, or start it again                  (its CSV files stay as they are)",
+                "{} is checkpoint format {} (bincode, written by bc3 before 2026-12-15); this bc3 reads \
+                 formats 4 and 5 only: finish that run with the bc3 version that wrote it, or start it again \
+                 (its CSV files stay as they are)",
                 path.display(),
                 old + 1
+            )));
+        }
+        if bytes.starts_with(format4::MAGIC) {
+            return format4::decode(&bytes, path).map(format4::migrate);
+        }
+        if bytes.starts_with(MAGIC_STEM) && !bytes.starts_with(MAGIC) {
+            let format = String::from_utf8_lossy(&bytes[MAGIC_STEM.len()..(MAGIC_STEM.len() + 1).min(bytes.len())]);
+            return Err(CheckpointError::Incompatible(format!(
+                "{} is checkpoint format {format}, written by a newer bc3; this bc3 reads formats 4 and 5: \
+                 resume it with the bc3 version that wrote it (or a later one)",
+                path.display()
             )));
         }
         let payload = unseal(&bytes, MAGIC).map_err(|e| match e {
             SealError::Header => corrupt("no bc3 checkpoint header".into()),
             other => corrupt(other.to_string()),
         })?;
-        rmp_serde::from_slice(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))
+        let checkpoint: Self =
+            rmp_serde::from_slice(payload).map_err(|e| corrupt(format!("undecodable payload: {e}")))?;
+        if checkpoint.parts.is_empty() {
+            return Err(corrupt("it records no part of its run".into()));
+        }
+        Ok(checkpoint)
     }
 }
 

@@ -166,9 +166,13 @@ impl Critics {
         // The rules this agent runs must be the ones the checkpoint's run used, by their own
         // names (a config names the rule; the binary decides what that name computes).
         for (which, rule) in [("target", &self.target_rule), ("actor", &self.actor_rule)] {
-            if let Some(written) = state.rules.get(which)
-                && *written != rule.name()
-            {
+            let Some(written) = state.rules.get(which) else {
+                return Err(CheckpointError::Incompatible(format!(
+                    "the checkpoint names no {which} rule (this agent's is '{}'): it is damaged or was not written by bc3's agent",
+                    rule.name()
+                )));
+            };
+            if *written != rule.name() {
                 return Err(CheckpointError::Incompatible(format!(
                     "the checkpoint's {which} rule is '{written}', this agent's is '{}': resume with the binary and rule that wrote it",
                     rule.name()

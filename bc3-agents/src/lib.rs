@@ -38,7 +38,7 @@ pub use bias::{BiasError, BiasReport, BiasTask, PairValue, measure_agent_bias, m
 pub use builder::{AgentBuilder, ConfigError};
 pub use checkpoint::SinkMarks;
 pub use checkpoint::{
-    AgentState, Checkpoint, CheckpointError, ComputePart, LoopState, SealError, unseal, write_sealed,
+    AgentState, Checkpoint, CheckpointError, ComputePart, LoopState, RunPart, SealError, unseal, write_sealed,
 };
 pub use config::{
     ActorBatch, ActorKind, AgentConfig, BiasConfig, ConfigFileError, RunConfig, Temperature, TrainerConfig,

@@ -14,7 +14,7 @@ use rand::Rng;
 use crate::agent::Agent;
 use crate::bias::{BiasError, EnvFactory, measure_agent_bias};
 use crate::checkpoint::SinkMarks;
-use crate::checkpoint::{Checkpoint, CheckpointError, ComputePart, LoopState};
+use crate::checkpoint::{Checkpoint, CheckpointError, ComputePart, LoopState, RunPart};
 use crate::config::TrainerConfig;
 use crate::events::{Event, EventSink};
 use crate::provenance::{BuildInfo, Provenance};
@@ -119,9 +119,8 @@ pub struct Trainer<'a> {
     metrics_every: u64,
     /// The build recorded in each checkpoint's [`Provenance`] (see [`Trainer::set_build`]).
     build: BuildInfo,
-    /// The compute of the processes that ran this run before this one (`None`: not metered,
-    /// a checkpoint written before bc3 recorded it).
-    earlier_compute: Option<Vec<ComputePart>>,
+    /// The parts of this run that processes before this one ran (provenance and compute).
+    earlier_parts: Vec<RunPart>,
     /// When this process's part began, and at which env step.
     part_start: (Instant, u64),
 }
@@ -164,7 +163,7 @@ impl<'a> Trainer<'a> {
             env_factory: None,
             stop: None,
             metrics_every: 1,
-            earlier_compute: Some(Vec::new()),
+            earlier_parts: Vec::new(),
             part_start: (Instant::now(), 0),
         }
     }
@@ -213,7 +212,7 @@ impl<'a> Trainer<'a> {
             env_factory: None,
             stop: None,
             metrics_every: 1,
-            earlier_compute: checkpoint.compute,
+            earlier_parts: checkpoint.parts,
             part_start: (Instant::now(), step),
         })
     }
@@ -304,23 +303,30 @@ impl<'a> Trainer<'a> {
             },
             buffer: self.buffer.clone(),
             outputs: Default::default(),
-            kernel: Some(bc3_core::kernels::blas::kernel().to_owned()),
-            provenance: Some(Provenance::current(&self.build)),
-            compute: self.compute(),
+            parts: self.parts(),
         }
     }
 
-    /// The run's compute so far: the earlier processes' parts, then this one's up to now
-    /// (`None` when an earlier part was not metered, so the total would be an undercount).
-    pub fn compute(&self) -> Option<Vec<ComputePart>> {
-        let mut parts = self.earlier_compute.clone()?;
-        parts.push(ComputePart {
-            from_step: self.part_start.1,
-            to_step: self.state.step,
-            seconds: self.part_start.0.elapsed().as_secs_f64(),
-            threads: rayon::current_num_threads(),
+    /// Every part of the run so far, oldest first: the earlier processes' parts, then this
+    /// one's up to now, with this process's provenance.
+    pub fn parts(&self) -> Vec<RunPart> {
+        let mut parts = self.earlier_parts.clone();
+        parts.push(RunPart {
+            provenance: Provenance::current(&self.build),
+            compute: Some(ComputePart {
+                from_step: self.part_start.1,
+                to_step: self.state.step,
+                seconds: self.part_start.0.elapsed().as_secs_f64(),
+                threads: rayon::current_num_threads(),
+            }),
         });
-        Some(parts)
+        parts
+    }
+
+    /// The run's compute so far, every part's (`None` when an earlier part was not metered, so
+    /// the total would be an undercount).
+    pub fn compute(&self) -> Option<Vec<ComputePart>> {
+        self.parts().into_iter().map(|p| p.compute).collect()
     }
 
     /// Names the build that runs this trainer, recorded in every checkpoint's provenance (the

@@ -10,7 +10,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
 use bc3_agents::{
-    Agent, Checkpoint, ComputePart, EventSink, Fanout, Provenance, RunConfig, TrainError, TrainSummary, Trainer,
+    Agent, Checkpoint, ComputePart, EventSink, Fanout, Provenance, RunConfig, RunPart, TrainError, TrainSummary,
+    Trainer,
 };
 use bc3_core::{Env, write_atomic};
 
@@ -19,7 +20,7 @@ pub use crate::run_dir::RunDir;
 pub use crate::run_lock::RunLock;
 pub use crate::sinks::RerunMode;
 
-use crate::build_info::this_build;
+pub use crate::build_info::this_build;
 use crate::sinks::files::truncate_to_marks;
 use crate::sinks::{FileSink, ProgressSink, RerunSink};
 
@@ -184,7 +185,7 @@ pub fn train_session(
             started,
             first_step,
             first_update,
-            compute: trainer.compute(),
+            parts: trainer.parts(),
         },
     )?;
     Ok(SessionOutcome {
@@ -205,8 +206,8 @@ struct Invocation {
     /// Env step and update count at which this invocation began.
     first_step: u64,
     first_update: u64,
-    /// The run's metered compute over all its processes (`None`: an earlier one was not metered).
-    compute: Option<Vec<ComputePart>>,
+    /// Every part of the run, oldest first (this invocation's last): provenance and compute.
+    parts: Vec<RunPart>,
 }
 
 /// Writes `summary.json` (results, provenance, this invocation's speed) atomically; the final
@@ -214,6 +215,7 @@ struct Invocation {
 fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: Invocation) -> Result<Option<f64>> {
     let wall = at.started.elapsed().as_secs_f64();
     let final_eval = summary.evaluations.last().map(|e| e.1);
+    let compute: Option<Vec<ComputePart>> = at.parts.iter().map(|p| p.compute.clone()).collect();
     let best = summary
         .evaluations
         .iter()
@@ -239,11 +241,16 @@ fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: 
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
         // The whole run's compute, every process that ran a part of it (`null`: a part ran on a
         // bc3 that did not meter it; the report then estimates from this invocation's speed).
-        "compute": at.compute.map(|parts| serde_json::json!({
+        "compute": compute.map(|parts| serde_json::json!({
             "core_hours": parts.iter().map(ComputePart::core_hours).sum::<f64>(),
             "seconds": parts.iter().map(|p| p.seconds).sum::<f64>(),
             "parts": parts,
         })),
+        // Every part of the run in order, one per process that ran some of its steps, each with
+        // its own provenance (a part migrated from a format-4 checkpoint before its last writer
+        // has an unknown one) and compute (`null`: not metered): the report lists a cell's code
+        // paths from these.
+        "parts": at.parts,
     });
     write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
     Ok(final_eval)

@@ -82,6 +82,7 @@ impl Step {
 /// centre, which Gymnasium reads from stale derived arrays); `elapsed_steps` is the time-limit
 /// counter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SimState {
     /// Simulator integration state.
     pub physics: Vec<f64>,

@@ -118,8 +118,10 @@ impl Batch {
     }
 }
 
-/// Fixed-capacity ring buffer of transitions, stored column-wise in f32.
+/// Fixed-capacity ring buffer of transitions, stored column-wise in f32. Refuses unknown fields
+/// when read back (the checkpoint format's one policy, see bc3-agents' `checkpoint`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ReplayBuffer {
     capacity: usize,
     obs_dim: usize,

@@ -14,8 +14,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use bc3_agents::{Agent, AgentBuilder, Checkpoint, RunConfig};
-use bc3_bench::session::{RerunMode, RunDir, RunLock, SessionOptions, Stopped, train_session, with_threads};
+use bc3_agents::{Agent, AgentBuilder, Checkpoint, Provenance, RunConfig};
+use bc3_bench::session::{
+    RerunMode, RunDir, RunLock, SessionOptions, Stopped, this_build, train_session, with_threads,
+};
 use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -67,6 +69,8 @@ struct LearnerState {
     action_space: BoxSpace,
     /// Env steps trained so far (from the run directory's checkpoint or the last `learn`).
     steps: u64,
+    /// What produced the model file this learner was loaded from (`None`: not loaded).
+    saved_by: Option<Provenance>,
 }
 
 /// Issues `message` through Python's `warnings` module (a `UserWarning`), which raises when the
@@ -209,6 +213,7 @@ impl Learner {
                 obs_dim,
                 action_space,
                 steps,
+                saved_by: None,
             }),
         })
     }
@@ -410,6 +415,7 @@ impl Learner {
             obs_dim: state.obs_dim,
             action_space: state.action_space.clone(),
             agent: state.agent.save_state(),
+            provenance: Provenance::current(&this_build()),
         }
         .save(&path)
         .map_err(value_error)
@@ -468,6 +474,7 @@ impl Learner {
                 obs_dim: model.obs_dim,
                 action_space: model.action_space,
                 steps: 0,
+                saved_by: Some(model.provenance),
             }),
         })
     }
@@ -482,6 +489,18 @@ impl Learner {
     #[getter]
     fn config_toml(&self) -> PyResult<String> {
         toml::to_string_pretty(&self.lock()?.run).map_err(value_error)
+    }
+
+    /// What produced the model file this learner was loaded from, as TOML (build commit,
+    /// kernel code path, CPU; `unknown` fields for a format-1 file); `None` when not loaded.
+    #[getter]
+    fn saved_by_toml(&self) -> PyResult<Option<String>> {
+        let state = self.lock()?;
+        state
+            .saved_by
+            .as_ref()
+            .map(|p| toml::to_string(p).map_err(value_error))
+            .transpose()
     }
 
     /// The run directory, if any.

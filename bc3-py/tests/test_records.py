@@ -3,6 +3,7 @@ holds the checkpoint's settings (which win over the new agent's), an env's excep
 run's very last reset is raised, and warnings reach Python's `warnings` module (which a notebook
 shows; stderr it does not)."""
 
+import json
 import tomllib
 import warnings
 
@@ -71,3 +72,19 @@ def test_warnings_go_through_pythons_warnings_module(out):
         with pytest.raises(UserWarning, match="no gradient update will run"):
             other.learn(100, progress_bar=False, rerun="off")
     assert other.num_timesteps == 0
+
+
+def test_a_saved_model_says_what_produced_it(out, tmp_path):
+    agent = bc3.Agent("sac", ToyEnv(), eval_env=ToyEnv(), seed=0, out=out, overrides=SMALL)
+    agent.learn(400, progress_bar=False, rerun="off")
+    assert agent.saved_by is None
+    loaded = bc3.Agent.load(agent.save(tmp_path / "toy"))
+    by = loaded.saved_by
+    assert by["bc3_version"] == bc3.__version__
+    assert by["kernel_code_path"] not in ("", "unknown"), by
+    assert by["cpu"] not in ("", "unknown"), by
+    commit = by["build_commit"].removesuffix("+dirty")
+    assert commit == "unknown" or (len(commit) == 40 and all(c in "0123456789abcdef" for c in commit)), by
+    # The summary of the run names the same code path, part by part.
+    summary = json.loads((agent.run_dir / "summary.json").read_text())
+    assert [p["provenance"]["kernel_code_path"] for p in summary["parts"]] == [by["kernel_code_path"]]

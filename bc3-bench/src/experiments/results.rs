@@ -29,6 +29,9 @@ pub struct RunResults {
     pub trainer: toml::Table,
     /// The matrix-product code path that ran it ([`code_path_of`] of its `summary.json`).
     pub code_path: String,
+    /// Every code path its parts ran, in order ([`code_paths_of`]): more than one for a cell
+    /// resumed on another path.
+    pub code_paths: Vec<String>,
     /// Its compute ([`core_hours_of`] its `summary.json`; `None` without one).
     pub cost: Option<CellCost>,
 }
@@ -98,37 +101,41 @@ pub fn core_hours_of(summary: Option<&serde_json::Value>) -> Option<CellCost> {
     })
 }
 
-/// The code path a `summary.json` records: its provenance's `kernel_code_path`, else what its
-/// older `matrix_products` line says (`MKL (branch not recorded)`, `gemm AVX-512`, `gemm (code
-/// path not recorded)`), `unfinished` without a summary; a run resumed from a checkpoint of
-/// another code path shows both (`A, then B`).
-pub fn code_path_of(summary: Option<&serde_json::Value>) -> String {
+/// The code paths a `summary.json` records, in the order its parts ran, consecutive repeats
+/// merged: every part's provenance where the writer recorded parts (format-5 bc3: each process
+/// that ran some of its steps), else the resumed checkpoint's and this invocation's (an older
+/// writer knew only those two); `provenance not recorded` for a summary written before bc3
+/// recorded provenance (never read from the older free-text `matrix_products` line), `unfinished`
+/// without a summary.
+pub fn code_paths_of(summary: Option<&serde_json::Value>) -> Vec<String> {
     let Some(summary) = summary else {
-        return "unfinished".into();
+        return vec!["unfinished".into()];
     };
     let recorded = |v: Option<&serde_json::Value>| {
         v.and_then(|p| p.get("kernel_code_path"))
             .and_then(|c| c.as_str())
             .map(str::to_owned)
     };
-    if let Some(now) = recorded(summary.get("provenance")) {
-        return match recorded(summary.get("resumed_from_provenance")) {
-            Some(before) if before != now => format!("{before}, then {now}"),
-            _ => now,
-        };
+    let mut paths: Vec<String> = match summary.get("parts").and_then(|p| p.as_array()) {
+        Some(parts) => parts
+            .iter()
+            .map(|p| recorded(p.get("provenance")).unwrap_or_else(|| "unknown".into()))
+            .collect(),
+        None => [summary.get("resumed_from_provenance"), summary.get("provenance")]
+            .into_iter()
+            .filter_map(recorded)
+            .collect(),
+    };
+    paths.dedup();
+    if paths.is_empty() {
+        paths.push("provenance not recorded".into());
     }
-    let products = summary.get("matrix_products").and_then(|v| v.as_str()).unwrap_or("");
-    if products.starts_with("MKL") {
-        "MKL (branch not recorded)".into()
-    } else if products.contains("AVX-512 kernels") {
-        "gemm AVX-512".into()
-    } else if products.contains("AVX2/FMA kernels") {
-        "gemm AVX2/FMA".into()
-    } else if products.starts_with("gemm") {
-        "gemm (code path not recorded)".into()
-    } else {
-        "not recorded".into()
-    }
+    paths
+}
+
+/// [`code_paths_of`] as one label: `A, then B` for a cell that changed path on a resume.
+pub fn code_path_of(summary: Option<&serde_json::Value>) -> String {
+    code_paths_of(summary).join(", then ")
 }
 
 impl RunResults {
@@ -242,6 +249,7 @@ pub fn read_run(dir: &Path) -> Result<RunResults> {
         agent: table("agent"),
         trainer: table("trainer"),
         code_path: code_path_of(summary.as_ref()),
+        code_paths: code_paths_of(summary.as_ref()),
         cost: core_hours_of(summary.as_ref()),
     })
 }
@@ -339,21 +347,29 @@ pub fn algo_order(algo: &str) -> (usize, String) {
 
 #[cfg(test)]
 mod code_path_tests {
-    use super::code_path_of;
+    use super::{code_path_of, code_paths_of};
     use serde_json::json;
 
     #[test]
-    fn the_code_path_comes_from_provenance_else_from_the_older_line() {
+    fn the_code_path_lists_every_part_in_order() {
         assert_eq!(code_path_of(None), "unfinished");
         let new = json!({"provenance": {"kernel_code_path": "gemm AVX-512"}, "resumed_from_provenance": null});
         assert_eq!(code_path_of(Some(&new)), "gemm AVX-512");
         let resumed = json!({"provenance": {"kernel_code_path": "gemm AVX-512"},
                              "resumed_from_provenance": {"kernel_code_path": "MKL AVX-512"}});
         assert_eq!(code_path_of(Some(&resumed)), "MKL AVX-512, then gemm AVX-512");
+        // Three parts: AVX2, then AVX-512 twice (format 4 reported this as plain AVX-512).
+        let part = |path: &str| json!({"provenance": {"kernel_code_path": path}, "compute": null});
+        let three = json!({"provenance": {"kernel_code_path": "gemm AVX-512"},
+                           "resumed_from_provenance": {"kernel_code_path": "gemm AVX-512"},
+                           "parts": [part("gemm AVX2/FMA"), part("gemm AVX-512"), part("gemm AVX-512")]});
+        assert_eq!(code_path_of(Some(&three)), "gemm AVX2/FMA, then gemm AVX-512");
+        assert_eq!(code_paths_of(Some(&three)).len(), 2);
+        let migrated = json!({"parts": [{"provenance": {"kernel_code_path": "unknown"}}, part("gemm AVX-512")]});
+        assert_eq!(code_path_of(Some(&migrated)), "unknown, then gemm AVX-512");
+        // The older free-text line is not provenance.
         let mkl = json!({"matrix_products": "MKL (Intel(R) oneAPI Math Kernel Library Version 2026.2)"});
-        assert_eq!(code_path_of(Some(&mkl)), "MKL (branch not recorded)");
-        let gemm = json!({"matrix_products": "gemm crate (pure Rust; MKL not found or BC3_BLAS=gemm)"});
-        assert_eq!(code_path_of(Some(&gemm)), "gemm (code path not recorded)");
+        assert_eq!(code_path_of(Some(&mkl)), "provenance not recorded");
     }
 }
 

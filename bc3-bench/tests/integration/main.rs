@@ -4,6 +4,7 @@
 //! (`gpu_train.rs`), built only by the GPU variant of the test command.
 
 mod bench_cli;
+mod build_commit;
 mod common;
 mod experiments_cli;
 mod export_cli;

@@ -19,6 +19,7 @@ import pathlib
 import signal
 import sys
 import threading
+import tomllib
 
 import numpy as np
 
@@ -186,6 +187,14 @@ class Agent:
         """The run directory `learn` writes (None for an agent loaded without an env)."""
         d = self._learner.run_dir
         return None if d is None else pathlib.Path(d)
+
+    @property
+    def saved_by(self):
+        """What produced the model file this agent was loaded from, as a dict (`build_commit`,
+        `kernel_code_path`, `cpu`, ...; "unknown" for a file saved before bc3 recorded it), or
+        None for an agent not loaded from a file."""
+        text = self._learner.saved_by_toml
+        return None if text is None else tomllib.loads(text)
 
     @property
     def config(self):

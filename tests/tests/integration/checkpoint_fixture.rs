@@ -38,6 +38,7 @@
 
 use std::path::PathBuf;
 
+use bc3_agents::checkpoint::format4;
 use bc3_agents::{Agent, AgentBuilder, AgentConfig, Checkpoint, Event, MemorySink, Trainer, TrainerConfig};
 use bc3_core::kernels::blas::{Kernel, with_kernel};
 use bc3_core::{Env, device_by_name};
@@ -245,7 +246,9 @@ fn check_on(preset: AgentConfig, code_path: CodePath) {
     }
 }
 
-/// What kind 1 compares: each field of a loaded checkpoint as a value or a digest.
+/// What kind 1 compares: each field of a loaded checkpoint as a value or a digest. A field's
+/// digest is recorded in `format4-fields.toml` once, when the test first digests it, and never
+/// changes after.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Fields {
     env: String,
@@ -255,6 +258,13 @@ struct Fields {
     buffer_len: usize,
     /// FNV-1a 64 of every transition's observation, action, reward, next observation and flag.
     buffer: String,
+    /// FNV-1a 64 of every transition's simulator state (the bias experiment restores them).
+    buffer_states: String,
+    /// FNV-1a 64 of the loop state: episode counters and return, observation, the training
+    /// env's simulator state, the warm-up stream's position, every evaluation.
+    loop_state: String,
+    /// How far each output file reached (`file -> bytes`).
+    outputs: std::collections::BTreeMap<String, u64>,
     /// FNV-1a 64 of each network's burnpack bytes.
     modules: std::collections::BTreeMap<String, String>,
     /// FNV-1a 64 of each optimiser's burnpack bytes.
@@ -282,90 +292,323 @@ fn blobs<'a, B: AsRef<[u8]> + 'a>(
         .collect()
 }
 
-fn fields(c: &Checkpoint) -> Fields {
+/// An RNG stream's position as `seed digest / stream / word position`.
+fn rng_position(r: &rand_chacha::ChaCha8Rng) -> String {
+    format!("{} / {} / {}", fnv(r.get_seed()), r.get_stream(), r.get_word_pos())
+}
+
+/// A simulator state's bytes.
+fn sim_bytes(s: &bc3_core::SimState) -> Vec<u8> {
+    let mut out: Vec<u8> = s.physics.iter().chain(&s.aux).flat_map(|x| x.to_le_bytes()).collect();
+    out.extend(s.elapsed_steps.to_le_bytes());
+    out
+}
+
+/// What both formats hold in the same shape, borrowed from either.
+struct Shared<'a> {
+    env: &'a str,
+    kernel: Option<String>,
+    state: &'a bc3_agents::LoopState,
+    buffer: &'a bc3_core::ReplayBuffer,
+    outputs: &'a bc3_agents::SinkMarks,
+    updates: u64,
+    modules: &'a std::collections::BTreeMap<String, serde_bytes::ByteBuf>,
+    optimizers: &'a std::collections::BTreeMap<String, serde_bytes::ByteBuf>,
+    rngs: &'a std::collections::BTreeMap<String, rand_chacha::ChaCha8Rng>,
+}
+
+fn fields(c: Shared<'_>) -> Fields {
     let floats = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let b = &c.buffer;
+    let b = c.buffer;
     let mut buffer = Vec::new();
+    let mut states = Vec::new();
     for i in 0..b.len() {
         buffer.extend(floats(b.obs(i)));
         buffer.extend(floats(b.action(i)));
         buffer.extend(b.reward(i).to_le_bytes());
         buffer.extend(floats(b.next_obs(i)));
         buffer.push(u8::from(b.terminated(i)));
+        match b.state(i) {
+            Some(s) => states.extend(sim_bytes(s)),
+            None => states.push(0xff),
+        }
+    }
+    let st = c.state;
+    let mut loop_state: Vec<u8> = Vec::new();
+    loop_state.extend(st.step.to_le_bytes());
+    loop_state.extend(st.episodes.to_le_bytes());
+    loop_state.extend(st.episode_return.to_le_bytes());
+    loop_state.extend(st.episode_len.to_le_bytes());
+    loop_state.extend(st.obs.iter().flat_map(|x| x.to_le_bytes()));
+    loop_state.extend(sim_bytes(&st.env));
+    loop_state.extend(rng_position(&st.warmup_rng).into_bytes());
+    for (step, mean) in &st.evaluations {
+        loop_state.extend(step.to_le_bytes());
+        loop_state.extend(mean.to_le_bytes());
     }
     Fields {
-        env: c.env.clone(),
-        step: c.state.step,
-        updates: c.agent.updates,
-        kernel: c.kernel.clone(),
+        env: c.env.to_owned(),
+        step: st.step,
+        updates: c.updates,
+        kernel: c.kernel,
         buffer_len: b.len(),
         buffer: fnv(buffer),
-        modules: blobs(&c.agent.modules),
-        optimizers: blobs(&c.agent.optimizers),
-        rngs: c
-            .agent
-            .rngs
-            .iter()
-            .map(|(k, r)| {
-                (
-                    k.clone(),
-                    format!("{} / {} / {}", fnv(r.get_seed()), r.get_stream(), r.get_word_pos()),
-                )
-            })
-            .collect(),
+        buffer_states: fnv(states),
+        loop_state: fnv(loop_state),
+        outputs: c.outputs.clone(),
+        modules: blobs(c.modules),
+        optimizers: blobs(c.optimizers),
+        rngs: c.rngs.iter().map(|(k, r)| (k.clone(), rng_position(r))).collect(),
     }
 }
 
-/// Kind 1: each committed format-4 file loads with every field as it was written, recorded in
-/// `format4-fields.toml` (no arithmetic runs: this never changes with the training code).
-#[test]
-fn format_4_fixtures_load_with_every_field_as_written() {
-    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/checkpoints/format4-fields.toml");
-    let mut recorded: std::collections::BTreeMap<String, Fields> = std::fs::read_to_string(&manifest)
-        .ok()
-        .map(|t| toml::from_str(&t).expect("format4-fields.toml parses"))
-        .unwrap_or_default();
-    let write = std::env::var_os("BC3_WRITE_FIXTURES").is_some();
-    let mut missing = Vec::new();
+/// The fields of a format-4 file as written.
+fn fields4(c: &format4::Checkpoint) -> Fields {
+    fields(Shared {
+        env: &c.env,
+        kernel: c.kernel.clone(),
+        state: &c.state,
+        buffer: &c.buffer,
+        outputs: &c.outputs,
+        updates: c.agent.updates,
+        modules: &c.agent.modules,
+        optimizers: &c.agent.optimizers,
+        rngs: &c.agent.rngs,
+    })
+}
+
+/// The same fields of a format-5 checkpoint (the kernel from its last part's provenance,
+/// `None` where that is unknown, as format 4 wrote it).
+fn fields5(c: &Checkpoint) -> Fields {
+    let kernel = c.provenance().kernel;
+    fields(Shared {
+        env: &c.env,
+        kernel: (kernel != bc3_agents::provenance::UNKNOWN).then_some(kernel),
+        state: &c.state,
+        buffer: &c.buffer,
+        outputs: &c.outputs,
+        updates: c.agent.updates,
+        modules: &c.agent.modules,
+        optimizers: &c.agent.optimizers,
+        rngs: &c.agent.rngs,
+    })
+}
+
+/// Every committed format-4 fixture: `(manifest key, file, preset)`.
+fn format4_fixtures() -> Vec<(String, PathBuf, AgentConfig, CodePath)> {
+    let mut out = Vec::new();
     for path in [CodePath::MklIntelAvx512, CodePath::GemmAvx2, CodePath::GemmAvx512] {
         for preset in [AgentConfig::sac(), AgentConfig::bc3()] {
             let file = path.fixture(&preset.name);
             let key = file.file_stem().and_then(|s| s.to_str()).expect("name").to_owned();
-            let checkpoint = Checkpoint::load(&file).unwrap_or_else(|e| {
-                panic!("{key}: the committed fixture no longer loads: migrate its format in Checkpoint::load ({e})")
-            });
-            let (agent_config, trainer_config) = configs(preset);
-            assert_eq!(checkpoint.agent.config, agent_config, "{key}: the agent config");
-            assert_eq!(checkpoint.trainer, trainer_config, "{key}: the trainer config");
-            // The MKL fixtures predate the checkpoint's kernel field (they were written with MKL).
-            assert_eq!(
-                checkpoint.kernel.as_deref().unwrap_or(Kernel::Mkl.name()),
-                path.kernel().name(),
-                "{key}: the kernel that wrote it"
-            );
-            let got = fields(&checkpoint);
-            assert_eq!(
-                (got.step, got.updates, got.buffer_len),
-                (AT, AT - 200, AT as usize),
-                "{key}"
-            );
-            match recorded.get(&key) {
-                Some(want) => assert_eq!(&got, want, "{key}: a field no longer loads as written"),
+            out.push((key, file, preset, path));
+        }
+    }
+    out
+}
+
+fn manifest_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/checkpoints/format4-fields.toml")
+}
+
+/// The recorded fields, file by file, as TOML tables (a field recorded later than the others
+/// is simply one more key).
+fn recorded_fields() -> std::collections::BTreeMap<String, toml::Table> {
+    std::fs::read_to_string(manifest_path())
+        .ok()
+        .map(|t| toml::from_str(&t).expect("format4-fields.toml parses"))
+        .unwrap_or_default()
+}
+
+/// Kind 1: each committed format-4 file reads back with every field as it was written,
+/// recorded in `format4-fields.toml` (no arithmetic runs: this never changes with the training
+/// code). `BC3_WRITE_FIXTURES=1` records a field the manifest lacks; it never changes one.
+#[test]
+fn format_4_fixtures_load_with_every_field_as_written() {
+    let mut recorded = recorded_fields();
+    let write = std::env::var_os("BC3_WRITE_FIXTURES").is_some();
+    let mut missing = Vec::new();
+    for (key, file, preset, path) in format4_fixtures() {
+        let checkpoint = format4::read(&file).unwrap_or_else(|e| panic!("{key}: {e}"));
+        let (agent_config, trainer_config) = configs(preset);
+        assert_eq!(checkpoint.agent.config, agent_config, "{key}: the agent config");
+        assert_eq!(checkpoint.trainer, trainer_config, "{key}: the trainer config");
+        // The MKL fixtures predate the checkpoint's kernel field (they were written with MKL).
+        assert_eq!(
+            checkpoint.kernel.as_deref().unwrap_or(Kernel::Mkl.name()),
+            path.kernel().name(),
+            "{key}: the kernel that wrote it"
+        );
+        let got = toml::Table::try_from(fields4(&checkpoint)).expect("fields as TOML");
+        assert_eq!(
+            (
+                got["step"].as_integer(),
+                got["updates"].as_integer(),
+                got["buffer_len"].as_integer()
+            ),
+            (Some(AT as i64), Some((AT - 200) as i64), Some(AT as i64)),
+            "{key}"
+        );
+        let want = recorded.entry(key.clone()).or_default();
+        for (field, value) in got {
+            match want.get(&field) {
+                Some(w) => assert_eq!(w, &value, "{key}: field {field} no longer reads as written"),
                 None if write => {
-                    recorded.insert(key, got);
+                    want.insert(field, value);
                 }
-                None => missing.push(key),
+                None => missing.push(format!("{key}.{field}")),
             }
         }
     }
     if write {
-        std::fs::write(&manifest, toml::to_string(&recorded).expect("toml")).expect("writing the manifest");
+        std::fs::write(manifest_path(), toml::to_string(&recorded).expect("toml")).expect("writing the manifest");
     }
     assert!(
         missing.is_empty(),
-        "no recorded fields for {missing:?} in {}",
-        manifest.display()
+        "no recorded value for {missing:?} in {}",
+        manifest_path().display()
     );
+}
+
+/// Format 4 migrates to format 5: every field it held comes through as written (the same
+/// recorded digests), the rule names it lacked are the config's rules', and its one provenance
+/// becomes the one unmetered part it can vouch for; the migrated checkpoint then round-trips
+/// through a format-5 file unchanged.
+#[test]
+fn format_4_fixtures_migrate_to_format_5_with_every_field() {
+    use bc3_core::Aggregate;
+    let recorded = recorded_fields();
+    let dir = std::env::temp_dir().join(format!("bc3-migrate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (key, file, preset, _) in format4_fixtures() {
+        let raw = format4::read(&file).unwrap();
+        let migrated = Checkpoint::load(&file).unwrap_or_else(|e| panic!("{key}: {e}"));
+        let got = toml::Table::try_from(fields5(&migrated)).expect("fields as TOML");
+        let want = &recorded[&key];
+        assert_eq!(&got, want, "{key}: a field changed in the migration");
+        assert_eq!(migrated.trainer, raw.trainer, "{key}");
+        assert_eq!(migrated.agent.config, raw.agent.config, "{key}");
+        assert_eq!(migrated.state, raw.state, "{key}: the loop state");
+        for (which, rule) in [("target", &preset.target_rule), ("actor", &preset.actor_rule)] {
+            assert_eq!(
+                migrated.agent.rules.get(which),
+                Some(&rule.name()),
+                "{key}: {which} rule"
+            );
+        }
+        // The fixtures predate the compute meter and provenance: one part, unmetered, known
+        // by its kernel name alone (where the file recorded it).
+        assert_eq!(
+            migrated.parts,
+            vec![bc3_agents::RunPart {
+                provenance: bc3_agents::Provenance::unknown(raw.kernel.as_deref()),
+                compute: None,
+            }],
+            "{key}"
+        );
+        let again = dir.join(format!("{key}.bc3"));
+        migrated.save(&again).unwrap();
+        let reread = Checkpoint::load(&again).unwrap();
+        assert_eq!(
+            toml::Table::try_from(fields5(&reread)).unwrap(),
+            got,
+            "{key}: format 5 round trip"
+        );
+        assert_eq!(reread.parts, migrated.parts);
+        assert_eq!(reread.agent, migrated.agent);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A format-4 record with its compute parts: the last part gets the file's provenance (its
+/// last writer's), the earlier ones an unknown one, since format 4 did not record them.
+#[test]
+fn format_4_compute_parts_migrate_with_the_last_writers_provenance_only() {
+    use bc3_agents::{BuildInfo, ComputePart, Provenance};
+    let file = CodePath::GemmAvx512.fixture("sac");
+    let mut raw = format4::read(&file).unwrap();
+    let part = |from, to| ComputePart {
+        from_step: from,
+        to_step: to,
+        seconds: 1.5,
+        threads: 2,
+    };
+    let writer = Provenance::current(&BuildInfo {
+        commit: "last".into(),
+        features: Vec::new(),
+    });
+    raw.compute = Some(vec![part(0, 100), part(100, 200), part(200, 300)]);
+    raw.provenance = Some(writer.clone());
+    let migrated = format4::migrate(raw);
+    let provenances: Vec<&Provenance> = migrated.parts.iter().map(|p| &p.provenance).collect();
+    assert_eq!(
+        provenances,
+        [&Provenance::unknown(None), &Provenance::unknown(None), &writer]
+    );
+    assert_eq!(
+        migrated.compute(),
+        Some(vec![part(0, 100), part(100, 200), part(200, 300)])
+    );
+    assert_eq!(migrated.provenance(), writer);
+}
+
+/// The one policy for unknown fields, both ways: a format-5 file with a field this reader does
+/// not know (in any struct: the checkpoint, the agent state, the loop state, a part, a
+/// provenance) is refused as damaged or newer, never read with the field dropped; one missing a
+/// field is refused too (format 5 defaults none); a newer format is refused by its magic with
+/// the fix; a checkpoint without rule names cannot resume.
+#[test]
+fn unknown_or_missing_fields_and_newer_formats_are_refused() {
+    let dir = std::env::temp_dir().join(format!("bc3-policy-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let checkpoint = Checkpoint::load(&CodePath::GemmAvx512.fixture("sac")).unwrap();
+    let value = serde_json::to_value(&checkpoint).unwrap();
+    let write = |name: &str, v: &serde_json::Value, magic: &[u8; 8]| {
+        let path = dir.join(name);
+        bc3_agents::write_sealed(&path, magic, &rmp_serde::to_vec_named(v).unwrap()).unwrap();
+        path
+    };
+    // The unchanged value, re-encoded, still loads (so what fails below fails on the change).
+    let same = Checkpoint::load(&write("same.bc3", &value, b"BC3CKPT5")).unwrap();
+    assert_eq!(same.parts, checkpoint.parts);
+    for at in ["", "/agent", "/state", "/parts/0", "/parts/0/provenance"] {
+        let mut v = value.clone();
+        v.pointer_mut(at)
+            .and_then(serde_json::Value::as_object_mut)
+            .unwrap_or_else(|| panic!("{at}"))
+            .insert("from_a_newer_writer".into(), serde_json::json!(1));
+        let err = Checkpoint::load(&write("extra.bc3", &v, b"BC3CKPT5"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("corrupted") && err.contains("from_a_newer_writer"),
+            "an unknown field at '{at}' was not refused: {err}"
+        );
+    }
+    for (at, field) in [("", "parts"), ("/agent", "rules"), ("/state", "evaluations")] {
+        let mut v = value.clone();
+        v.pointer_mut(at)
+            .and_then(serde_json::Value::as_object_mut)
+            .unwrap()
+            .remove(field);
+        let err = Checkpoint::load(&write("missing.bc3", &v, b"BC3CKPT5"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(field), "a missing '{at}/{field}' was not refused: {err}");
+    }
+    let err = Checkpoint::load(&write("newer.bc3", &value, b"BC3CKPT6"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("format 6") && err.contains("newer bc3"), "{err}");
+    // Rule names present but empty: the agent refuses to resume from it.
+    let mut v = value.clone();
+    v["agent"]["rules"] = serde_json::json!({});
+    let no_rules = Checkpoint::load(&write("no-rules.bc3", &v, b"BC3CKPT5")).unwrap();
+    let (agent_config, _) = configs(AgentConfig::sac());
+    let (mut a, _, _) = build(&agent_config);
+    let err = a.load_state(&no_rules.agent).unwrap_err().to_string();
+    assert!(err.contains("names no target rule"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -433,46 +676,41 @@ fn the_cpu_vendor_is_read_from_cpuid() {
 }
 
 /// Format 4 predates provenance: its files load with every provenance field unknown but the
-/// kernel's name where they recorded it (the field is defaulted, the checkpoint docs' rule for
-/// added fields), and a resume from them warns with both values.
+/// kernel's name where they recorded it, and a resume from them warns with both values.
 #[test]
 fn format_4_fixtures_load_with_unknown_provenance_and_their_resume_warns() {
     use bc3_agents::{BuildInfo, Provenance};
-    for path in [CodePath::MklIntelAvx512, CodePath::GemmAvx2, CodePath::GemmAvx512] {
-        for preset in ["sac", "bc3"] {
-            let file = path.fixture(preset);
-            let checkpoint = Checkpoint::load(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-            assert!(
-                checkpoint.provenance.is_none(),
-                "{}: format 4 has no provenance",
-                file.display()
-            );
-            let written = checkpoint.provenance();
-            assert_eq!(
-                written.kernel,
-                checkpoint
-                    .kernel
-                    .clone()
-                    .unwrap_or_else(|| bc3_agents::provenance::UNKNOWN.to_owned()),
-                "the earliest format-4 files record no kernel name either"
-            );
-            for field in [
-                &written.build_commit,
-                &written.kernel_code_path,
-                &written.kernel_library,
-                &written.cpu,
-            ] {
-                assert_eq!(field, bc3_agents::provenance::UNKNOWN);
-            }
-            let now = Provenance::current(&BuildInfo::unknown());
-            let warning = Provenance::resume_warning(&written, &now).expect("unknown differs from this process");
-            assert!(
-                warning.contains(&format!(
-                    "kernel_code_path: written by unknown, resuming on {}",
-                    now.kernel_code_path
-                )),
-                "{warning}"
-            );
+    for (key, file, _, _) in format4_fixtures() {
+        let raw = format4::read(&file).unwrap_or_else(|e| panic!("{key}: {e}"));
+        assert!(
+            raw.provenance.is_none(),
+            "{key}: these format-4 files have no provenance"
+        );
+        let checkpoint = Checkpoint::load(&file).unwrap_or_else(|e| panic!("{key}: {e}"));
+        let written = checkpoint.provenance();
+        assert_eq!(
+            written.kernel,
+            raw.kernel
+                .clone()
+                .unwrap_or_else(|| bc3_agents::provenance::UNKNOWN.to_owned()),
+            "the earliest format-4 files record no kernel name either"
+        );
+        for field in [
+            &written.build_commit,
+            &written.kernel_code_path,
+            &written.kernel_library,
+            &written.cpu,
+        ] {
+            assert_eq!(field, bc3_agents::provenance::UNKNOWN);
         }
+        let now = Provenance::current(&BuildInfo::unknown());
+        let warning = Provenance::resume_warning(&written, &now).expect("unknown differs from this process");
+        assert!(
+            warning.contains(&format!(
+                "kernel_code_path: written by unknown, resuming on {}",
+                now.kernel_code_path
+            )),
+            "{warning}"
+        );
     }
 }

@@ -224,7 +224,7 @@ fn the_compute_meter_chains_over_resumes_and_stays_unknown_after_an_unmetered_pa
     trainer.run_until(300, &mut MemorySink::default()).unwrap();
     let checkpoint = trainer.checkpoint();
     drop(trainer);
-    let first = checkpoint.compute.clone().expect("a fresh run is metered");
+    let first = checkpoint.compute().expect("a fresh run is metered");
     assert_eq!(first.len(), 1);
     assert_eq!((first[0].from_step, first[0].to_step), (0, 300));
     assert!(first[0].seconds > 0.0 && first[0].threads >= 1);
@@ -238,13 +238,60 @@ fn the_compute_meter_chains_over_resumes_and_stays_unknown_after_an_unmetered_pa
     assert_eq!(parts[0], first[0], "the earlier part is kept as recorded");
     assert_eq!((parts[1].from_step, parts[1].to_step), (300, 400));
 
-    // A checkpoint written before bc3 metered compute: the total would be an undercount.
-    let unmetered = bc3_agents::Checkpoint {
-        compute: None,
-        ..checkpoint
-    };
+    // A part run by a bc3 that did not meter it: the total would be an undercount.
+    let mut unmetered = checkpoint;
+    unmetered.parts[0].compute = None;
     let (mut c, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
     let resumed = Trainer::resume(unmetered, c.as_mut(), env.as_mut(), eval_env.as_mut()).unwrap();
     assert_eq!(resumed.compute(), None);
-    assert_eq!(resumed.checkpoint().compute, None);
+    assert_eq!(resumed.checkpoint().compute(), None);
+    assert_eq!(
+        resumed.checkpoint().parts.len(),
+        2,
+        "the unmetered part is still a part"
+    );
+}
+
+/// Every process that ran a part of a run keeps its own provenance through any number of
+/// resumes (format 4 kept only the last writer's): three parts written under three builds
+/// come back in order, each with its own, and the checkpoint's provenance is the last one's.
+#[test]
+fn every_part_keeps_its_own_provenance_through_every_resume() {
+    use bc3_agents::BuildInfo;
+    let config = AgentConfig::sac();
+    let build = |commit: &str| BuildInfo {
+        commit: commit.into(),
+        features: vec!["test".into()],
+    };
+    let (mut a, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+    let mut trainer = Trainer::new(trainer_config(), a.as_mut(), env.as_mut(), eval_env.as_mut());
+    trainer.set_build(build("first"));
+    trainer.run_until(300, &mut MemorySink::default()).unwrap();
+    let mut checkpoint = trainer.checkpoint();
+    drop(trainer);
+    for (commit, until) in [("second", 350), ("third", 400)] {
+        let dir = scratch(&format!("parts-{commit}"));
+        let path = dir.join("last.bc3");
+        checkpoint.save(&path).unwrap();
+        let loaded = bc3_agents::Checkpoint::load(&path).unwrap();
+        assert_eq!(loaded.parts, checkpoint.parts, "the parts survive the file");
+        let (mut b, mut env, mut eval_env) = agent(&config, "Pendulum-v1");
+        let mut resumed = Trainer::resume(loaded, b.as_mut(), env.as_mut(), eval_env.as_mut()).unwrap();
+        resumed.set_build(build(commit));
+        resumed.run_until(until, &mut MemorySink::default()).unwrap();
+        checkpoint = resumed.checkpoint();
+    }
+    let commits: Vec<&str> = checkpoint
+        .parts
+        .iter()
+        .map(|p| p.provenance.build_commit.as_str())
+        .collect();
+    assert_eq!(commits, ["first", "second", "third"]);
+    let steps: Vec<(u64, u64)> = checkpoint
+        .parts
+        .iter()
+        .map(|p| p.compute.as_ref().map(|c| (c.from_step, c.to_step)).unwrap())
+        .collect();
+    assert_eq!(steps, [(0, 300), (300, 350), (350, 400)]);
+    assert_eq!(checkpoint.provenance().build_commit, "third");
 }

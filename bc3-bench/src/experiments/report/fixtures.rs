@@ -31,6 +31,7 @@ pub(super) fn run(algo: &str, seed: u64, agent: &str, rows: &[(u64, Option<u64>,
         agent,
         trainer,
         code_path: "gemm AVX-512".into(),
+        code_paths: vec!["gemm AVX-512".into()],
         cost: None,
     }
 }

@@ -202,7 +202,23 @@ pub(super) fn provenance_line(runs: &[RunResults]) -> String {
             .push(format!("{}-s{}", r.algo, r.seed));
     }
     let list = |cells: &[String]| cells.join(", ");
-    match paths.len() {
+    // Cells whose own parts ran on more than one path (resumed on another machine).
+    let mixed: Vec<String> = runs
+        .iter()
+        .filter(|r| r.code_paths.len() > 1)
+        .map(|r| format!("{}-s{} ({})", r.algo, r.seed, r.code_path))
+        .collect();
+    let within = if mixed.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " **{} {} changed code path on a resume** (its parts round differently, so it is neither run): {}.",
+            mixed.len(),
+            if mixed.len() == 1 { "cell" } else { "cells" },
+            mixed.join(", ")
+        )
+    };
+    let line = match paths.len() {
         0 => String::new(),
         1 => format!(
             "Code path: every cell ran on **{}** ({} {}).",
@@ -221,7 +237,8 @@ pub(super) fn provenance_line(runs: &[RunResults]) -> String {
                 parts.join("; ")
             )
         }
-    }
+    };
+    line + &within
 }
 
 #[cfg(test)]
@@ -240,6 +257,19 @@ mod tests {
         let line = provenance_line(&mixed);
         assert!(
             line.contains("differ") && line.contains("**MKL (branch not recorded)**: sac-s1"),
+            "{line}"
+        );
+        assert!(!line.contains("changed code path"), "{line}");
+        // Every cell alike, but each ran AVX2 and then AVX-512 parts: flagged all the same.
+        let mut resumed = same.clone();
+        for r in &mut resumed {
+            r.code_paths = vec!["gemm AVX2/FMA".into(), "gemm AVX-512".into()];
+            r.code_path = r.code_paths.join(", then ");
+        }
+        let line = provenance_line(&resumed);
+        assert!(
+            line.contains("**2 cells changed code path on a resume**")
+                && line.contains("sac-s0 (gemm AVX2/FMA, then gemm AVX-512)"),
             "{line}"
         );
     }
