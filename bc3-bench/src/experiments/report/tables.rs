@@ -191,6 +191,9 @@ pub(super) fn member_std_ddof1(r: &RunResults, b: &crate::experiments::results::
     }
 }
 
+/// What [`crate::experiments::results::code_paths_of`] says of a summary without provenance.
+const NOT_RECORDED: &str = "provenance not recorded";
+
 /// Which matrix-product code path ran each cell, flagged where the experiment's cells differ:
 /// runs on different code paths round differently, so they are not one run at another seed.
 pub(super) fn provenance_line(runs: &[RunResults]) -> String {
@@ -220,6 +223,12 @@ pub(super) fn provenance_line(runs: &[RunResults]) -> String {
     };
     let line = match paths.len() {
         0 => String::new(),
+        1 if paths.contains_key(NOT_RECORDED) => format!(
+            "Code path: **provenance not recorded** for {} (their `summary.json` predates bc3's provenance \
+             record, so nothing says which kernel and code path ran {}).",
+            if runs.len() == 1 { "its one cell".to_owned() } else { format!("all {} cells", runs.len()) },
+            if runs.len() == 1 { "it" } else { "them" }
+        ),
         1 => format!(
             "Code path: every cell ran on **{}** ({} {}).",
             paths.keys().next().copied().unwrap_or(""),
@@ -260,6 +269,16 @@ mod tests {
             "{line}"
         );
         assert!(!line.contains("changed code path"), "{line}");
+        let mut unrecorded = same.clone();
+        for r in &mut unrecorded {
+            r.code_path = NOT_RECORDED.into();
+            r.code_paths = vec![NOT_RECORDED.into()];
+        }
+        assert!(
+            provenance_line(&unrecorded).starts_with("Code path: **provenance not recorded** for all 2 cells"),
+            "{}",
+            provenance_line(&unrecorded)
+        );
         // Every cell alike, but each ran AVX2 and then AVX-512 parts: flagged all the same.
         let mut resumed = same.clone();
         for r in &mut resumed {
