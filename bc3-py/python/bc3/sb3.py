@@ -1,0 +1,820 @@
+"""Stable-Baselines3's off-policy algorithms on bc3's trainer: `from bc3 import SAC` in place of
+`from stable_baselines3 import SAC`, as sbx does.
+
+    from bc3 import SAC                      # was: from stable_baselines3 import SAC
+    model = SAC("MlpPolicy", "Pendulum-v1", verbose=1).learn(10_000)
+    action, _ = model.predict(obs, deterministic=True)
+    model.save("sac_pendulum")               # writes sac_pendulum.bc3model
+    model = SAC.load("sac_pendulum")
+
+`SAC`, `TD3` and `DDPG` take Stable-Baselines3 2.x's constructor arguments with its defaults;
+`BC3` is SAC with five bagged critics and mean rules (the paper's Table 1). Every argument maps
+onto one bc3 run config (`model.bc3_config`), with every key set, so nothing of a bc3 preset
+leaks through; a value bc3 cannot honour raises NotImplementedError or ValueError naming the
+argument, never ignored (docs/sb3.md has the table). bc3's trainer needs a run directory:
+`bc3_out` (default "runs") holds `sb3/<algo>-<env>-s<seed>[_<n>]`, always a new one, so a model
+never starts from another's checkpoint; `bc3_out=None` uses a temporary directory removed with
+the model.
+"""
+
+import contextlib
+import csv
+import inspect
+import itertools
+import operator
+import pathlib
+import re
+import secrets
+import shutil
+import sys
+import tempfile
+import time
+import weakref
+
+import numpy as np
+
+from . import _bc3
+from ._runtime import assets_dir
+from .agent import MODEL_SUFFIX, Agent, _env_id, _toml_value
+from .envs import KNOWN_IDS, make
+
+#: SB3 2.x's off-policy arguments after `learning_rate`, in its order, with its defaults.
+_REPLAY_ARGUMENTS = (
+    ("buffer_size", 1_000_000),
+    ("learning_starts", 100),
+    ("batch_size", 256),
+    ("tau", 0.005),
+    ("gamma", 0.99),
+    ("train_freq", 1),
+    ("gradient_steps", 1),
+    ("action_noise", None),
+    ("replay_buffer_class", None),
+    ("replay_buffer_kwargs", None),
+    ("optimize_memory_usage", False),
+    ("n_steps", 1),
+)
+
+#: SB3 2.x's last arguments, shared by every algorithm.
+_TAIL_ARGUMENTS = (
+    ("tensorboard_log", None),
+    ("policy_kwargs", None),
+    ("verbose", 0),
+    ("seed", None),
+    ("device", "auto"),
+    ("_init_setup_model", True),
+)
+
+#: bc3's own keyword-only arguments: where run directories go, and the trainer's threads.
+_BC3_ARGUMENTS = (("bc3_out", "runs"), ("bc3_threads", 0))
+
+#: Arguments bc3 honours at one value only: (the values it takes, why).
+_SINGLE_VALUED = {
+    "replay_buffer_class": ((None,), "bc3's replay buffer is its own (uniform, in Rust); HER and "
+                            "custom buffers are not supported"),
+    "replay_buffer_kwargs": ((None, {}), "bc3's replay buffer takes no options"),
+    "optimize_memory_usage": ((False,), "bc3's buffer stores next observations; there is no "
+                              "memory-optimised variant"),
+    "n_steps": ((1,), "bc3's trainer bootstraps one-step targets only"),
+    "use_sde": ((False,), "bc3 has no gSDE (state-dependent exploration)"),
+    "target_update_interval": ((1,), "bc3 updates the target critics after every gradient step"),
+    "tensorboard_log": ((None,), "bc3 writes metrics.csv, episodes.csv and Rerun recordings, not "
+                        "TensorBoard logs (read the run directory, model.run_dir)"),
+}
+
+#: torch.nn activation classes by name -> bc3's `agent.activation`.
+_ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh", "SiLU": "silu"}
+
+#: The policy_kwargs keys of SB3's TD3Policy; SACPolicy adds the gSDE ones.
+_POLICY_KWARGS = frozenset({
+    "net_arch", "activation_fn", "features_extractor_class", "features_extractor_kwargs",
+    "normalize_images", "optimizer_class", "optimizer_kwargs", "n_critics",
+    "share_features_extractor",
+})
+_SDE_POLICY_KWARGS = frozenset({"use_sde", "log_std_init", "use_expln", "clip_mean"})
+
+#: policy_kwargs honoured at SB3's default only (by class name, so that torch need not be imported).
+_POLICY_CLASSES = {
+    "features_extractor_class": ("FlattenExtractor", "bc3's networks read the flat observation"),
+    "optimizer_class": ("Adam", "bc3 trains with Adam"),
+}
+
+
+def _integer(argument, value):
+    """`value` as an int (numpy integers too), else a TypeError naming the argument."""
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise TypeError(f"{argument}={value!r}: expected an integer") from None
+
+
+def _require(argument, value, supported, reason):
+    """Raises NotImplementedError naming `argument` unless `value` is one bc3 honours."""
+    if not any(value is s or value == s for s in supported):
+        raise NotImplementedError(f"{argument}={value!r} is not supported by bc3: {reason} "
+                                  f"(leave it at {supported[0]!r})")
+
+
+def _constant_learning_rate(value):
+    """A float learning rate, or SB3's schedule (a function of the progress remaining, 1 -> 0)
+    when it is constant: bc3's Adam runs at one rate for the whole run."""
+    if not callable(value):
+        return float(value)
+    rates = [float(value(progress)) for progress in (1.0, 0.5, 0.0)]
+    if len(set(rates)) > 1:
+        raise NotImplementedError(
+            f"learning_rate: a schedule that changes ({rates[0]} at the start, {rates[-1]} at the "
+            "end) is not supported: bc3 trains at one rate; pass a float")
+    return rates[0]
+
+
+def _gradient_steps(train_freq, gradient_steps):
+    """bc3's updates per env step: train_freq must be one step (bc3's trainer updates after
+    every env step), so gradient_steps=-1 ("as many as env steps") is one."""
+    n, unit = train_freq if isinstance(train_freq, tuple) else (train_freq, "step")
+    unit = getattr(unit, "value", unit)
+    if unit not in ("step", "episode"):
+        raise ValueError(f"train_freq={train_freq!r}: the unit must be 'step' or 'episode'")
+    if (_integer("train_freq", n), unit) != (1, "step"):
+        raise NotImplementedError(
+            f"train_freq={train_freq!r} is not supported: bc3's trainer updates after every env "
+            "step; use train_freq=1 and set gradient_steps for the update-to-data ratio")
+    steps = _integer("gradient_steps", gradient_steps)
+    if steps == -1:
+        return 1
+    if steps < 1:
+        raise ValueError(f"gradient_steps={gradient_steps}: bc3 needs >= 1 update per env step (or -1)")
+    return steps
+
+
+def _exploration_noise(action_noise, act_dim):
+    """bc3's `exploration_noise` for SB3's NormalActionNoise (or any object with `_mu` and
+    `_sigma`): SB3 adds the noise to the action rescaled to [-1, 1] and clips to [-1, 1], and
+    bc3's noise std is in the same units (the action half-range), clipped the same way, so sigma
+    maps as it is; it must be zero-mean and the same in every dimension."""
+    if action_noise is None:
+        return 0.0
+    name = type(action_noise).__name__
+    if hasattr(action_noise, "_theta") or "OrnsteinUhlenbeck" in name:
+        raise NotImplementedError(
+            f"action_noise={name}: bc3 has Gaussian exploration noise only; use NormalActionNoise")
+    if not (hasattr(action_noise, "_mu") and hasattr(action_noise, "_sigma")):
+        raise NotImplementedError(
+            f"action_noise={name}: bc3 takes NormalActionNoise (an object with _mu and _sigma) only")
+    mu = np.asarray(action_noise._mu, dtype=np.float64).ravel()
+    sigma = np.asarray(action_noise._sigma, dtype=np.float64).ravel()
+    if mu.size not in (1, act_dim) or sigma.size not in (1, act_dim):
+        raise ValueError(f"action_noise: mean/sigma of {mu.size}/{sigma.size} values for an "
+                         f"action of {act_dim}")
+    if np.any(mu != 0.0):
+        raise NotImplementedError(f"action_noise: mean {mu.tolist()} is not supported: bc3's "
+                                  "exploration noise is zero-mean")
+    if np.any(sigma != sigma[0]):
+        raise NotImplementedError(f"action_noise: sigma {sigma.tolist()} differs between "
+                                  "dimensions; bc3's exploration noise has one std")
+    return float(sigma[0])
+
+
+def _temperature(ent_coef, target_entropy):
+    """bc3's `agent.temperature` for SB3's `ent_coef` ("auto", "auto_<initial>", or a float)
+    and `target_entropy` ("auto" is -act_dim, bc3's default; a fixed ent_coef ignores it, as
+    SB3 does)."""
+    if isinstance(ent_coef, str) and ent_coef.startswith("auto"):
+        initial = float(ent_coef.split("_")[1]) if "_" in ent_coef else 1.0
+        if not initial > 0.0:
+            raise ValueError(f"ent_coef={ent_coef!r}: the initial value must be > 0")
+        temperature = {"mode": "learned", "initial": initial}
+        if target_entropy != "auto":
+            temperature["target_entropy"] = float(target_entropy)
+        return temperature
+    try:
+        alpha = float(ent_coef)
+    except (TypeError, ValueError):
+        raise ValueError(f"ent_coef={ent_coef!r}: expected 'auto', 'auto_<initial>' or a float") from None
+    if target_entropy != "auto":
+        float(target_entropy)  # SB3 converts it even when unused; a bad string fails alike
+    return {"mode": "fixed", "alpha": alpha}
+
+
+def _activation(activation_fn):
+    """bc3's `agent.activation` for a torch.nn activation class, read by its name."""
+    name = getattr(activation_fn, "__name__", None) if isinstance(activation_fn, type) else None
+    if name not in _ACTIVATIONS:
+        raise NotImplementedError(
+            f"policy_kwargs['activation_fn']={activation_fn!r} is not supported: bc3 has "
+            f"{', '.join('torch.nn.' + n for n in _ACTIVATIONS)} (pass the class)")
+    return _ACTIVATIONS[name]
+
+
+def _hidden(net_arch):
+    """bc3's `agent.hidden` for SB3's net_arch: a list, or dict(pi=..., qf=...) with the same
+    widths (bc3's actor and critics share one width list)."""
+    if isinstance(net_arch, dict):
+        if set(net_arch) != {"pi", "qf"}:
+            raise ValueError(f"policy_kwargs['net_arch']={net_arch!r}: a dict takes the keys 'pi' and 'qf'")
+        if list(net_arch["pi"]) != list(net_arch["qf"]):
+            raise NotImplementedError(
+                f"policy_kwargs['net_arch']={net_arch!r}: bc3's actor and critics have the same "
+                "hidden widths; give one list")
+        net_arch = net_arch["pi"]
+    widths = [_integer("policy_kwargs['net_arch']", w) for w in net_arch]
+    if not widths or min(widths) < 1:
+        raise NotImplementedError(f"policy_kwargs['net_arch']={net_arch!r}: bc3 needs one or more "
+                                  "hidden layers of positive width")
+    return widths
+
+
+def _check_policy_kwargs(policy_kwargs, allowed):
+    """Refuses policy_kwargs that SB3's policy does not take (TypeError, as SB3) or that bc3
+    cannot honour. The gSDE-only ones (log_std_init, use_expln, clip_mean) act only with
+    use_sde=True, which bc3 refuses, so, as in SB3 without gSDE, they change nothing; so do
+    normalize_images on vector observations and share_features_extractor with the (weightless)
+    flatten extractor."""
+    unknown = sorted(set(policy_kwargs) - allowed)
+    if unknown:
+        raise TypeError(f"policy_kwargs: the policy takes no argument {', '.join(map(repr, unknown))}")
+    for key, (name, reason) in _POLICY_CLASSES.items():
+        value = policy_kwargs.get(key)
+        if value is not None and getattr(value, "__name__", None) != name:
+            raise NotImplementedError(f"policy_kwargs[{key!r}]={value!r} is not supported: {reason} "
+                                      f"({name} only)")
+    for key in ("features_extractor_kwargs", "optimizer_kwargs"):
+        _require(f"policy_kwargs[{key!r}]", policy_kwargs.get(key), (None, {}),
+                 "bc3's extractor and Adam take no options")
+    _require("policy_kwargs['use_sde']", policy_kwargs.get("use_sde", False), (False,),
+             _SINGLE_VALUED["use_sde"][1])
+
+
+def _reserve_run_dir(out, stem):
+    """A new directory `<out>/sb3/<stem>`, else `<stem>_2`, `_3`, ...: SB3 never resumes by
+    itself, and bc3's trainer resumes from a checkpoint it finds, so each model gets its own."""
+    parent = pathlib.Path(out) / "sb3"
+    parent.mkdir(parents=True, exist_ok=True)
+    for n in itertools.count(1):
+        path = parent / (stem if n == 1 else f"{stem}_{n}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+
+
+def _resolve_env(env):
+    """`(env object, native id or None)`: a Gymnasium id bc3 has natively trains with no Python
+    in the loop (its `bc3.make` twin gives the spaces and `get_env`); another id is made with
+    `gymnasium.make`, as SB3 does; an env object is stepped through Python."""
+    if env is None:
+        raise ValueError("env=None: bc3 needs an env to build the networks (SAC.load(path) "
+                         "without an env predicts)")
+    if isinstance(env, str):
+        if env in KNOWN_IDS:
+            return make(env), env
+        import gymnasium
+
+        return gymnasium.make(env), None
+    if hasattr(env, "num_envs"):
+        raise NotImplementedError(
+            f"env: a vectorized env ({type(env).__name__}, num_envs={env.num_envs}) is not "
+            "supported: bc3 steps one Gymnasium env; pass it (e.g. vec_env.envs[0])")
+    return env, None
+
+
+def _device(device):
+    """bc3's device for SB3's: "auto" and "cpu" are bc3's CPU backend (flex); "cuda[:N]",
+    "wgpu[:N]" and bc3's own names pass through (the extension refuses one it was built
+    without)."""
+    name = str(device)
+    if name in ("auto", "cpu"):
+        return "flex"
+    if name in ("flex", "ndarray") or name.split(":")[0] in ("cuda", "wgpu"):
+        return name
+    raise NotImplementedError(f"device={device!r} is not supported: use 'auto', 'cpu', or a bc3 "
+                              "device ('cuda', 'wgpu') in a build with that backend")
+
+
+def _config_value(config_toml, key):
+    """A scalar of a resolved config, as text (`name`, `env`, `members`, `actor_lr`: each key
+    stands once in the TOML the extension writes, on a line of its own)."""
+    found = re.search(rf"^{key} = \"?([^\"\n]*)\"?$", config_toml, re.M)
+    return found.group(1) if found else None
+
+
+def _sb3_table(values):
+    """SB3's console table (its HumanOutputFormat): a `tag/` row per group, then its keys
+    indented; floats as `%-8.3g`."""
+    rows, tag = [], None
+    for key in sorted(values):
+        group, name = key.split("/", 1)
+        if group != tag:
+            rows.append((group + "/", ""))
+            tag = group
+        value = values[key]
+        rows.append(("   " + name, f"{value:<8.3g}" if isinstance(value, float) else str(value)))
+    key_width = max(len(k) for k, _ in rows)
+    value_width = max(len(v) for _, v in rows)
+    dashes = "-" * (key_width + value_width + 7)
+    lines = [f"| {k:<{key_width}} | {v:<{value_width}} |" for k, v in rows]
+    return "\n".join([dashes, *lines, dashes])
+
+
+def _csv_rows(path):
+    """A run file's rows as dicts ([] when it does not exist yet)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+class _Policy:
+    """`model.policy`: as much of SB3's policy object as bc3 has, its `predict` (the networks
+    live in Rust; there is no torch module)."""
+
+    def __init__(self, model):
+        self._model = weakref.proxy(model)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        """The model's `predict`."""
+        return self._model.predict(observation, state, episode_start, deterministic)
+
+
+class _OffPolicyAlgorithm:
+    """What SAC, TD3, DDPG and BC3 share: SB3's constructor (bound against the class's
+    signature, so an unknown keyword raises TypeError as SB3's does), `learn`, `predict`,
+    `save`, `load`, `get_env`, `set_env`, `num_timesteps`. Subclasses give the preset, the
+    defaults that differ, and their agent keys (`_family_rows`)."""
+
+    _preset = None        # bc3's preset and agent name
+    _arguments = ()       # (name, default) after policy and env, in SB3's order
+    _fixed = {}           # attributes SB3 sets itself (DDPG: no delay, no smoothing)
+    _net_arch = [256, 256]
+    _n_critics = 2
+    _policy_kwargs = _POLICY_KWARGS
+    _deterministic = False  # TD3/DDPG: predict ignores `deterministic`, as SB3's
+    _critic_loss_scale = 1  # SB3's critic_loss per member over bc3's (SAC: 0.5 MSE, TD3: MSE)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        params = [inspect.Parameter("policy", inspect.Parameter.POSITIONAL_OR_KEYWORD),
+                  inspect.Parameter("env", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+        params += [inspect.Parameter(n, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=d)
+                   for n, d in cls._arguments]
+        params += [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d)
+                   for n, d in cls._keyword_arguments()]
+        cls.__signature__ = inspect.Signature(params)
+
+    @classmethod
+    def _keyword_arguments(cls):
+        """Keyword-only arguments after SB3's: bc3's own (BC3 adds its rules)."""
+        return _BC3_ARGUMENTS
+
+    def __init__(self, *args, **kwargs):
+        try:
+            bound = self.__signature__.bind(*args, **kwargs)
+        except TypeError as e:
+            raise TypeError(f"{type(self).__name__}.__init__(): {e}") from None
+        bound.apply_defaults()
+        arguments = dict(bound.arguments)
+        _require("policy", arguments.pop("policy"), ("MlpPolicy",),
+                 "bc3's networks are MLPs on 1-D Box observations")
+        self._use_env(*_resolve_env(arguments.pop("env")))
+        setup = arguments.pop("_init_setup_model")
+        self._bc3_out = arguments.pop("bc3_out")
+        self._bc3_threads = _integer("bc3_threads", arguments.pop("bc3_threads"))
+        for name, value in {**arguments, **self._fixed}.items():
+            setattr(self, name, value)
+        self.policy_kwargs = dict(self.policy_kwargs or {})
+        self._agent = None
+        if setup:
+            self._setup_model()
+
+    # ----- the config ------------------------------------------------------------------------
+
+    def _refuse_unsupported(self):
+        """Raises for an argument bc3 honours at one value only, set to another."""
+        for name, (supported, reason) in _SINGLE_VALUED.items():
+            if hasattr(self, name):
+                _require(name, getattr(self, name), supported, reason)
+        _require("verbose", self.verbose, (0, 1, 2), "SB3's levels are 0, 1 and 2")
+
+    def _network_rows(self):
+        """(argument, key, value) of the networks, from policy_kwargs and the class's defaults."""
+        kwargs = self.policy_kwargs
+        _check_policy_kwargs(kwargs, self._policy_kwargs)
+        activation = _activation(kwargs["activation_fn"]) if "activation_fn" in kwargs else "relu"
+        return [
+            ("policy_kwargs['net_arch']", "agent.hidden", _hidden(kwargs.get("net_arch", self._net_arch))),
+            ("policy_kwargs['activation_fn']", "agent.activation", activation),
+            ("policy_kwargs['n_critics']", "agent.members",
+             _integer("policy_kwargs['n_critics']", kwargs.get("n_critics", self._n_critics))),
+        ]
+
+    def _common_rows(self):
+        """(argument, key, value) of the keys every algorithm sets; `None` as the argument
+        marks SB3 behaviour that no argument sets (evaluation off, no recordings)."""
+        lr = _constant_learning_rate(self.learning_rate)
+        seed = secrets.randbelow(2**31) if self.seed is None else _integer("seed", self.seed)
+        return [
+            ("learning_rate", "agent.actor_lr", lr),
+            ("learning_rate", "agent.critic_lr", lr),
+            ("learning_rate", "agent.alpha_lr", lr),
+            ("buffer_size", "trainer.buffer_capacity", _integer("buffer_size", self.buffer_size)),
+            ("learning_starts", "trainer.learning_starts", _integer("learning_starts", self.learning_starts)),
+            ("batch_size", "agent.batch_size", _integer("batch_size", self.batch_size)),
+            ("tau", "agent.tau", float(self.tau)),
+            ("gamma", "agent.gamma", float(self.gamma)),
+            ("gradient_steps", "trainer.gradient_steps",
+             _gradient_steps(self.train_freq, self.gradient_steps)),
+            ("seed", "trainer.seed", seed),
+            (None, "agent.name", self._preset),
+            (None, "agent.actor_batch", "critic"),  # SB3's actor step reuses the critics' batch
+            (None, "trainer.total_steps", 1),  # set by learn
+            (None, "trainer.eval_every", 0),
+            (None, "trainer.eval_episodes", 1),
+            (None, "trainer.checkpoint_every", 0),
+            (None, "trainer.video_every", 0),
+            (None, "trainer.bias_every", 0),
+            (None, "trainer.keep_states", False),
+        ]
+
+    def _family_rows(self):
+        """(argument, key, value) of the keys that differ between the algorithms."""
+        raise NotImplementedError
+
+    def _resolve(self):
+        """The resolved bc3 config (TOML) for this model's arguments."""
+        self._refuse_unsupported()
+        rows = self._common_rows() + self._network_rows() + self._family_rows()
+        items = [f"{key}={_toml_value(value)}" for _, key, value in rows]
+        try:
+            config, _, seed = _bc3.resolve_config(self._preset, self._env_name(), None, items)
+        except ValueError as e:
+            raise ValueError(f"{self._argument_named_in(str(e), rows)}{e}") from None
+        return config, self._env_name(), seed
+
+    @staticmethod
+    def _argument_named_in(message, rows):
+        """"<argument>: " for the config key a bc3 error message names, so that it names the
+        SB3 argument too."""
+        for argument, key, _ in rows:
+            if argument is not None and re.search(re.escape(key) + r"\b", message):
+                return f"{argument}: "
+        return ""
+
+    def _setup_model(self):
+        """Maps the arguments (as the attributes hold them now) onto a bc3 config and builds the
+        learner in a new run directory, as SB3's `_setup_model` builds the networks."""
+        config, env_id, seed = self._resolve()
+        device = _device(self.device)
+        self._stats_window_size = _integer("stats_window_size", self.stats_window_size)
+        run_dir = self._new_run_dir(f"{self._preset}-{env_id}-s{seed}")
+        try:
+            learner = self._new_learner(config, run_dir)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                run_dir.rmdir()  # reserved just now and still empty: a refused model writes nothing
+            raise
+        if self.verbose >= 1:
+            print(f"Using {device} device")
+        self._attach(learner)
+
+    def _new_run_dir(self, stem):
+        """A new run directory under `bc3_out`, or a temporary one removed with the model."""
+        if self._bc3_out is None:
+            run_dir = pathlib.Path(tempfile.mkdtemp(prefix="bc3-sb3-"))
+            weakref.finalize(self, shutil.rmtree, run_dir, True)
+            return run_dir
+        return _reserve_run_dir(self._bc3_out, stem.replace("/", "-"))
+
+    def _env_kwargs(self):
+        """The learner's env arguments: the native task (its model files) or the Python env."""
+        return {"assets_dir": assets_dir()} if self._native_id else {"env": self.env}
+
+    def _new_learner(self, config, run_dir):
+        """bc3's learner for `config` on this model's env, in `run_dir` (it continues the
+        checkpoint there, if any)."""
+        try:
+            return _bc3.Learner(config, str(run_dir), device=_device(self.device),
+                                threads=self._bc3_threads, **self._env_kwargs())
+        except ValueError as e:
+            raise ValueError(f"device={self.device!r}: {e}" if "device" in str(e) else str(e)) from None
+
+    def _attach(self, learner):
+        """Wraps `learner` (a new one, or one `load` or `set_env` built)."""
+        self._agent = Agent(None, None, _learner=learner)
+        self.policy = _Policy(self)
+        self._timesteps_base = learner.num_timesteps
+
+    def _require_agent(self):
+        """The wrapped `bc3.Agent`, once `_setup_model` (or `load`) made it."""
+        if self._agent is None:
+            raise RuntimeError("the model is not set up (_init_setup_model=False): call _setup_model() first")
+        return self._agent
+
+    # ----- SB3's methods -----------------------------------------------------------------------
+
+    def learn(self, total_timesteps, callback=None, log_interval=4, tb_log_name=None,
+              reset_num_timesteps=True, progress_bar=False):
+        """Trains `total_timesteps` more env steps, as SB3's `learn` (bc3's trainer continues
+        its own run: the replay buffer and the optimisers carry over). `reset_num_timesteps`
+        restarts the `num_timesteps` counter (and the episode statistics) from 0, as SB3's does;
+        bc3's warm-up is not repeated. `tb_log_name` names TensorBoard runs, which bc3 does not
+        write (tensorboard_log must be None). With verbose >= 1 and `log_interval` not None,
+        SB3's table is printed when learn ends (bc3's trainer runs in Rust: no table every
+        `log_interval` episodes)."""
+        if callback is not None:
+            raise NotImplementedError(
+                "callback: bc3's trainer runs in Rust without the interpreter between steps, so "
+                "SB3 callbacks are not supported yet (they need a Rust hook); call learn() in "
+                "chunks and evaluate between them")
+        agent = self._require_agent()
+        if self.env is None:
+            raise ValueError(f"learn: this model was loaded without an env: pass env= to "
+                             f"{type(self).__name__}.load, or call set_env(env)")
+        start = agent.num_timesteps
+        if reset_num_timesteps:
+            self._timesteps_base = start
+        began = time.monotonic()
+        if int(total_timesteps) > 0:
+            agent.learn(start + int(total_timesteps), progress_bar=bool(progress_bar), rerun="off")
+        if self.verbose >= 1 and log_interval is not None:
+            print(_sb3_table(self._logged_values(time.monotonic() - began, agent.num_timesteps - start)))
+        return self
+
+    def _logged_values(self, elapsed, steps):
+        """SB3's `rollout/`, `time/` and `train/` values after a learn of `steps` env steps."""
+        values = {"time/fps": int(steps / max(elapsed, 1e-9)), "time/time_elapsed": int(elapsed),
+                  "time/total_timesteps": self.num_timesteps}
+        return {**values, **self._rollout_values(), **self._train_values()}
+
+    def _rollout_values(self):
+        """`time/episodes` and the means of the last `stats_window_size` training episodes
+        counted since the counter was reset (episodes.csv)."""
+        rows = _csv_rows(self._agent.run_dir / "episodes.csv")
+        episodes = [e for e in rows if int(e["step"]) > self._timesteps_base]
+        window = episodes[-self._stats_window_size:]
+        values = {"time/episodes": len(episodes)}
+        if window:
+            values["rollout/ep_rew_mean"] = float(np.mean([float(e["return"]) for e in window]))
+            values["rollout/ep_len_mean"] = float(np.mean([float(e["length"]) for e in window]))
+        return values
+
+    def _train_values(self):
+        """The last logged update's losses (metrics.csv), the critic loss in SB3's definition
+        (summed over the critics; SAC's with SB3's factor 0.5, bc3's mean over them has it)."""
+        metrics = _csv_rows(self._agent.run_dir / "metrics.csv")
+        if not metrics:
+            return {}
+        last, config = metrics[-1], self._agent.config
+        members = int(_config_value(config, "members"))
+        values = {"train/critic_loss": float(last["critic_loss"]) * members * self._critic_loss_scale,
+                  "train/n_updates": self._agent._learner.updates,
+                  "train/learning_rate": float(_config_value(config, "actor_lr"))}
+        names = {"actor_loss": "train/actor_loss", "alpha": "train/ent_coef",
+                 "alpha_loss": "train/ent_coef_loss"}
+        values.update({names[k]: float(last[k]) for k in names if last.get(k)})
+        return values
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        """`(actions, state)` as SB3's: one observation `[obs_dim]` gives `[act_dim]`, a batch
+        `[n, obs_dim]` gives `[n, act_dim]`, float32 within the action bounds; `state` comes
+        back as it was given (bc3 has no recurrent policies). TD3 and DDPG ignore
+        `deterministic`, as SB3's do."""
+        deterministic = bool(deterministic) or self._deterministic
+        actions, _ = self._require_agent().predict(observation, deterministic=deterministic)
+        return actions, state
+
+    def save(self, path, exclude=None, include=None):
+        """Writes the model (config, spaces, weights, optimiser state; no replay buffer, as SB3)
+        as bc3's model file; `.bc3model` is appended when `path` has no suffix (SB3 appends
+        `.zip`). Returns the path written."""
+        if exclude or include:
+            raise NotImplementedError("save(exclude=, include=): bc3's model file is written whole")
+        if not isinstance(path, (str, pathlib.PurePath)):
+            raise TypeError(f"save: path={path!r}: bc3 writes to a file path, not a file object")
+        return self._require_agent().save(path)
+
+    @classmethod
+    def load(cls, path, env=None, device="auto", custom_objects=None, print_system_info=False,
+             force_reset=True, **kwargs):
+        """A model from a file `save` wrote (SB3's `load`): without `env` it predicts; with one
+        (an env object or id, with the saved spaces) it can `learn` again, in a new run
+        directory under `bc3_out`. `custom_objects` is accepted and unused (nothing in bc3's
+        file is unpickled); other keyword arguments, which SB3 applies as changed
+        hyperparameters, are refused."""
+        model = cls.__new__(cls)
+        model._bc3_out = kwargs.pop("bc3_out", "runs")
+        model._bc3_threads = _integer("bc3_threads", kwargs.pop("bc3_threads", 0))
+        if kwargs:
+            raise NotImplementedError(f"load({', '.join(kwargs)}=...): bc3 cannot change a saved "
+                                      "model's hyperparameters; build a new model instead")
+        _require("force_reset", force_reset, (True,), "bc3 starts a new episode after load")
+        if print_system_info:
+            print(f"bc3 {_bc3.__version__}, Python {sys.version.split()[0]}, NumPy {np.__version__}")
+        model.device, model.verbose, model.seed, model._stats_window_size = device, 0, None, 100
+        model.env = model.observation_space = model.action_space = model._native_id = None
+        path = pathlib.Path(path)
+        if not path.exists() and path.suffix == "":
+            path = path.with_suffix(MODEL_SUFFIX)
+        kwargs = {"device": _device(device), "threads": model._bc3_threads}
+        if env is not None:
+            model._use_env(*_resolve_env(env))
+            kwargs.update(model._env_kwargs())
+            kwargs["run_dir"] = str(model._new_run_dir(f"{cls._preset}-{model._env_name()}-loaded"))
+        learner = _bc3.Learner.load(str(path), **kwargs)
+        saved = _config_value(learner.config_toml, "name")
+        if saved != cls._preset:
+            raise ValueError(f"{path} holds a {saved} model: load it with {str(saved).upper()}.load")
+        model._attach(learner)
+        return model
+
+    def _use_env(self, env, native_id):
+        """Takes `env` (and its spaces) as the model's env."""
+        self.env, self._native_id = env, native_id
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def _env_name(self):
+        """The env's id, as bc3's config records it."""
+        return self._native_id or _env_id(self.env)
+
+    def get_env(self):
+        """The env the model trains on: the Gymnasium env itself (SB3 gives a VecEnv), or
+        None for a model loaded without one."""
+        return self.env
+
+    def set_env(self, env, force_reset=True):
+        """Trains on `env` from the next `learn` (SB3's `set_env`): the same spaces are required
+        (ValueError otherwise), and once the model has trained, the same env id (bc3's run
+        continues its checkpoint, which names its env)."""
+        _require("force_reset", force_reset, (True,), "bc3 starts a new episode on the next learn")
+        agent = self._require_agent()
+        new_env, native_id = _resolve_env(env)
+        for name in ("observation_space", "action_space"):
+            if self.env is not None and getattr(new_env, name) != getattr(self, name):
+                raise ValueError(f"set_env: the env's {name} {getattr(new_env, name)} is not the "
+                                 f"model's {getattr(self, name)}")
+        counted, run_dir, config = self.num_timesteps, agent.run_dir, agent.config
+        trained = run_dir is not None and (run_dir / "checkpoints" / "last.bc3").is_file()
+        new_id = native_id or _env_id(new_env)
+        if trained and _config_value(config, "env") != new_id:
+            raise ValueError(f"set_env: this model trained on {_config_value(config, 'env')}, not "
+                             f"{new_id}; bc3 continues a run on its own env (save, then load with "
+                             "the new env)")
+        self._use_env(new_env, native_id)
+        if trained:
+            learner = self._new_learner(config, run_dir)
+        else:
+            run_dir = run_dir or self._new_run_dir(f"{self._preset}-{self._env_name()}-loaded")
+            learner = self._reloaded(agent, run_dir)
+        self._attach(learner)
+        self._timesteps_base -= counted
+
+    def _reloaded(self, agent, run_dir):
+        """A learner on the model's (new) env holding `agent`'s weights, saved and loaded: it
+        has not trained, so there is no checkpoint to continue."""
+        with tempfile.TemporaryDirectory(prefix="bc3-sb3-") as tmp:
+            saved = agent.save(pathlib.Path(tmp) / "model")
+            return _bc3.Learner.load(str(saved), run_dir=str(run_dir), device=_device(self.device),
+                                     threads=self._bc3_threads, **self._env_kwargs())
+
+    def get_parameters(self):
+        """Not supported: the weights live in Rust (burn) and the extension does not expose
+        them as arrays."""
+        raise NotImplementedError("get_parameters: bc3's extension does not expose the weights "
+                                  "as arrays; use save() and load()")
+
+    def set_parameters(self, load_path_or_dict, exact_match=True, device="auto"):
+        """Not supported (see `get_parameters`)."""
+        raise NotImplementedError("set_parameters: bc3's extension does not take weights as "
+                                  "arrays; use load()")
+
+    @property
+    def num_timesteps(self):
+        """Env steps since the last `learn(reset_num_timesteps=True)`, as SB3 counts them."""
+        return self._require_agent().num_timesteps - self._timesteps_base
+
+    @property
+    def bc3_timesteps(self):
+        """Env steps bc3's trainer has run in this model's run, over every `learn`."""
+        return self._require_agent().num_timesteps
+
+    @property
+    def bc3_config(self):
+        """The resolved bc3 run config, as TOML (what the run directory's config.toml holds)."""
+        return self._require_agent().config
+
+    @property
+    def run_dir(self):
+        """bc3's run directory (None for a model loaded without an env)."""
+        return self._require_agent().run_dir
+
+
+class SAC(_OffPolicyAlgorithm):
+    """Soft Actor-Critic with SB3 2.x's arguments and defaults, on bc3's trainer: two critics
+    on one mini-batch, min target and min actor objective, learned temperature."""
+
+    _preset = "sac"
+    _arguments = (
+        ("learning_rate", 3e-4),
+        *_REPLAY_ARGUMENTS,
+        ("ent_coef", "auto"),
+        ("target_update_interval", 1),
+        ("target_entropy", "auto"),
+        ("use_sde", False),
+        ("sde_sample_freq", -1),
+        ("use_sde_at_warmup", False),
+        ("stats_window_size", 100),
+        *_TAIL_ARGUMENTS,
+    )
+    _policy_kwargs = _POLICY_KWARGS | _SDE_POLICY_KWARGS
+
+    def _family_rows(self):
+        bagging, target_rule, actor_rule = self._ensemble()
+        return [
+            (None, "agent.actor", "stochastic"),
+            (None, "agent.bagging", bagging),
+            ("target_rule", "agent.target_rule", target_rule),
+            ("actor_rule", "agent.actor_rule", actor_rule),
+            ("ent_coef", "agent.temperature", _temperature(self.ent_coef, self.target_entropy)),
+            ("action_noise", "agent.exploration_noise", self._no_action_noise()),
+            ("target_update_interval", "agent.policy_delay", 1),
+            (None, "agent.target_noise", 0.0),
+            (None, "agent.target_noise_clip", 0.0),
+        ]
+
+    def _ensemble(self):
+        """(bagging, target rule, actor rule): SAC's shared batch, min and min."""
+        return ("shared", "min", "min")
+
+    def _no_action_noise(self):
+        """SAC explores by sampling its policy; SB3 would add action_noise on top, bc3 cannot."""
+        if self.action_noise is not None:
+            raise NotImplementedError("action_noise with SAC/BC3 is not supported: bc3's stochastic "
+                                      "actor explores by sampling only (TD3 and DDPG take it)")
+        return 0.0
+
+
+class BC3(SAC):
+    """BC3 (Bagged Critic for Continuous Control) with SAC's SB3 arguments: five critics
+    (`policy_kwargs['n_critics']`), each on its own mini-batch, the mean of the target
+    critics in the Bellman target (`target_rule`) and the mean of the critics in the actor's
+    objective (`actor_rule`: any rule bc3 registers, e.g. "min", "redq(2)", "mean-std(0.5)"),
+    with the paper's Table 1 learning rate 1e-4 and fixed ent_coef 0.02. Everything else is
+    SB3 SAC's defaults (learning_starts 100, batch 256 per critic, ...)."""
+
+    _preset = "bc3"
+    _arguments = tuple((n, {"learning_rate": 1e-4, "ent_coef": 0.02}.get(n, d)) for n, d in SAC._arguments)
+    _n_critics = 5
+
+    @classmethod
+    def _keyword_arguments(cls):
+        """BC3's rules, then bc3's own."""
+        return (("target_rule", "mean"), ("actor_rule", "mean"), *_BC3_ARGUMENTS)
+
+    def _ensemble(self):
+        """One mini-batch per critic, and the rules given."""
+        return ("independent", str(self.target_rule), str(self.actor_rule))
+
+
+class TD3(_OffPolicyAlgorithm):
+    """TD3 with SB3 2.x's arguments and defaults, on bc3's trainer: two critics, min target,
+    actor on the first critic, delayed actor and targets, target policy smoothing; exploration
+    only from `action_noise` (SB3's default None: none after the warm-up)."""
+
+    _preset = "td3"
+    _arguments = (
+        ("learning_rate", 1e-3),
+        *_REPLAY_ARGUMENTS,
+        ("policy_delay", 2),
+        ("target_policy_noise", 0.2),
+        ("target_noise_clip", 0.5),
+        ("stats_window_size", 100),
+        *_TAIL_ARGUMENTS,
+    )
+    _net_arch = [400, 300]
+    _deterministic = True
+    _critic_loss_scale = 2
+
+    def _family_rows(self):
+        act_dim = int(np.prod(self.action_space.shape))
+        return [
+            (None, "agent.actor", "deterministic"),
+            (None, "agent.bagging", "shared"),
+            (None, "agent.target_rule", "min"),
+            (None, "agent.actor_rule", "first"),
+            (None, "agent.temperature", {"mode": "fixed", "alpha": 0.0}),
+            ("action_noise", "agent.exploration_noise", _exploration_noise(self.action_noise, act_dim)),
+            ("policy_delay", "agent.policy_delay", _integer("policy_delay", self.policy_delay)),
+            ("target_policy_noise", "agent.target_noise", float(self.target_policy_noise)),
+            ("target_noise_clip", "agent.target_noise_clip", float(self.target_noise_clip)),
+        ]
+
+
+class DDPG(TD3):
+    """DDPG with SB3 2.x's arguments and defaults: SB3's TD3 with one critic, no policy delay
+    and no target smoothing (SB3's DDPG takes no policy_delay, target_policy_noise,
+    target_noise_clip or stats_window_size)."""
+
+    _preset = "ddpg"
+    _arguments = (("learning_rate", 1e-3), *_REPLAY_ARGUMENTS, *_TAIL_ARGUMENTS)
+    _fixed = {"policy_delay": 1, "target_policy_noise": 0.0, "target_noise_clip": 0.0,
+              "stats_window_size": 100}
+    _n_critics = 1
