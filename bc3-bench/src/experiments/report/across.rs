@@ -3,39 +3,19 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+use super::claims::ClaimVerdict;
 use super::grouping::{Role, ablation_of, at_step, common_eval_step, ensemble_of, return_at, role};
 use super::tables::member_std_ddof1;
-use super::verdict::{diff_ci, diff_verdict, fmt_values};
+use super::verdict::{EQUIVALENCE_MARGIN, diff_ci, diff_verdict, fmt_values, verdict, within_margin};
 use crate::experiments::results::RunResults;
+use bc3_core::stats::mean;
 
-/// One claim's verdicts (plain return) as the page states them: (claim, under the mean of all
-/// critics, under the agents' own estimates).
-pub(super) type ClaimVerdicts = Vec<(String, String, String)>;
-
-/// The plain-return claims of a [`bias_claims`](super::claims::bias_claims) text, with both verdicts of each line.
-pub(super) fn parse_claims(text: &str) -> ClaimVerdicts {
-    let plain = text.split("- Against the soft return:").next().unwrap_or("");
-    plain
-        .lines()
-        .filter_map(|l| l.strip_prefix("  - "))
-        .filter_map(|l| {
-            let (claim, rest) = l.split_once(": at step ")?;
-            let verdicts: Vec<&str> = rest.split("**").skip(1).step_by(2).collect();
-            Some((
-                claim.to_owned(),
-                verdicts.first()?.to_string(),
-                verdicts.get(1)?.to_string(),
-            ))
-        })
-        .collect()
-}
-
-/// Figure 1's claims side by side across experiments on the same task (e.g. the 50k and 100k
-/// runs): what changed with the budget, claim by claim.
 /// An experiment as the cross-experiment table sees it: name, task, claim verdicts, and each
 /// cell's code path (`algo-sSEED` -> path).
-type ExperimentClaims = (String, String, ClaimVerdicts, BTreeMap<String, String>);
+type ExperimentClaims = (String, String, Vec<ClaimVerdict>, BTreeMap<String, String>);
 
+/// Figure 1's claims side by side across experiments on the same task (e.g. the 50k and 100k
+/// runs): what changed with the budget, claim by claim, from the verdicts carried as data.
 pub(super) fn claims_across(md: &mut String, experiments: &[ExperimentClaims]) {
     let mut by_env: BTreeMap<&str, Vec<&ExperimentClaims>> = BTreeMap::new();
     for e in experiments.iter().filter(|e| !e.2.is_empty()) {
@@ -76,9 +56,9 @@ pub(super) fn claims_across(md: &mut String, experiments: &[ExperimentClaims]) {
         let _ = writeln!(md, "|---|{}---|", "---|".repeat(names.len()));
         let mut claims: Vec<&str> = Vec::new();
         for e in &exps {
-            for (c, _, _) in &e.2 {
-                if !claims.contains(&c.as_str()) {
-                    claims.push(c);
+            for c in &e.2 {
+                if !claims.contains(&c.claim.as_str()) {
+                    claims.push(&c.claim);
                 }
             }
         }
@@ -86,9 +66,10 @@ pub(super) fn claims_across(md: &mut String, experiments: &[ExperimentClaims]) {
             let cells: Vec<String> = exps
                 .iter()
                 .map(|e| {
-                    e.2.iter()
-                        .find(|(c, _, _)| c == claim)
-                        .map_or_else(|| "not in this experiment".into(), |(_, m, o)| format!("{m} / {o}"))
+                    e.2.iter().find(|c| c.claim == claim).map_or_else(
+                        || "not in this experiment".into(),
+                        |c| format!("{} / {}", c.mean_of_critics, c.own),
+                    )
                 })
                 .collect();
             // Changed only between experiments that both judge the claim.
@@ -208,21 +189,31 @@ pub(super) fn ablation_section(md: &mut String, experiments: &[Vec<RunResults>])
                     diff_verdict(rb, ra)
                 );
             }
-            // "Saturates at about 5": more than 5 critics do not learn better than 5.
+            // "Saturates at about K_ref": K_ref beats the next smaller K, and the next larger K
+            // learns no better than K_ref, shown by its difference's whole interval lying inside
+            // the equivalence margin (an interval that merely includes 0 is not evidence).
             let smaller = sizes.iter().filter(|(k, _)| *k < ref_k).map(|(_, r)| r).next_back();
-            let larger = sizes.iter().find(|(k, _)| *k > ref_k).map(|(_, r)| r);
-            if let (Some(smaller), Some(larger)) = (smaller, larger) {
+            let larger = sizes.iter().find(|(k, _)| *k > ref_k);
+            if let (Some(smaller), Some((big_k, larger))) = (smaller, larger) {
                 let gain = diff_verdict(&ref_ret, smaller);
-                let beyond = diff_verdict(larger, &ref_ret);
-                let v = match (gain, beyond) {
-                    ("agrees", "disagrees" | "too short to tell (the 95% CI includes 0)") => {
-                        "agrees (K = 5 beats the smaller K, the larger K does not beat K = 5)"
-                    }
-                    (_, "agrees") => "disagrees (the larger K learns better than K = 5)",
-                    ("disagrees", _) => "disagrees (the smaller K learns better than K = 5)",
-                    _ => "too short to tell",
+                let margin = EQUIVALENCE_MARGIN * mean(&ref_ret).abs();
+                let beyond = diff_ci(larger, &ref_ret);
+                let equivalent = beyond.is_some_and(|c| within_margin(c, margin));
+                let v = match (gain, beyond.map(|c| verdict(c, true))) {
+                    (_, Some("agrees")) => format!("disagrees (K = {big_k} learns better than K = {ref_k})"),
+                    ("disagrees", _) => format!("disagrees (the smaller K learns better than K = {ref_k})"),
+                    ("agrees", _) if equivalent => format!(
+                        "agrees (K = {ref_k} beats the smaller K, and K = {big_k} is within the margin of K = {ref_k})"
+                    ),
+                    _ => "too short to tell".to_owned(),
                 };
-                let _ = writeln!(md, "- Gains saturate at about K = 5: **{v}**");
+                let _ = writeln!(
+                    md,
+                    "- Gains saturate at about K = {ref_k} (K = {ref_k} beats the next smaller K, and K = {big_k} \
+                     learns no better: its difference's 95% interval inside ±{:.0}% of K = {ref_k}'s mean return, \
+                     ±{margin:.1}): **{v}**",
+                    EQUIVALENCE_MARGIN * 100.0
+                );
             }
             md.push('\n');
         }
@@ -236,18 +227,14 @@ mod tests {
 
     #[test]
     fn claims_are_compared_across_experiments() {
-        let text = "- Against the plain return:\n  - \"DDPG overestimates\" (bias > 0): at step 50: mean of all critics: bias 3 → **agrees**; beside it, own estimate (target rule): bias 3 → **agrees**;\n  - \"X\": no bias step after the first update common to these runs yet;\n- Against the soft return:\n  - \"DDPG overestimates\" (bias > 0): at step 50: m → **disagrees**; beside it, o → **disagrees**;\n";
-        let parsed = parse_claims(text);
-        assert_eq!(
-            parsed,
-            vec![(
-                "\"DDPG overestimates\" (bias > 0)".to_string(),
-                "agrees".to_string(),
-                "agrees".to_string()
-            )]
-        );
+        let verdict = |claim: &str, m: &str, o: &str| ClaimVerdict {
+            claim: claim.into(),
+            mean_of_critics: m.into(),
+            own: o.into(),
+        };
+        let parsed = vec![verdict("\"DDPG overestimates\" (bias > 0)", "agrees", "agrees")];
         let mut later = parsed.clone();
-        later[0].1 = "too short to tell (the 95% CI includes 0)".into();
+        later[0].mean_of_critics = "too short to tell (the 95% CI includes 0)".into();
         let mut md = String::new();
         claims_across(
             &mut md,
@@ -263,8 +250,8 @@ mod tests {
         );
         // A claim only one experiment judges is not "changed"; pipes in a claim are escaped.
         let mut md = String::new();
-        let only = vec![("\"a |b|\"".to_string(), "agrees".to_string(), "agrees".to_string())];
-        let other = vec![("x".to_string(), "agrees".to_string(), "agrees".to_string())];
+        let only = vec![verdict("\"a |b|\"", "agrees", "agrees")];
+        let other = vec![verdict("x", "agrees", "agrees")];
         claims_across(
             &mut md,
             &[
@@ -358,7 +345,10 @@ mod tests {
             line("K = 7 learns better than K = 5").contains("too short to tell"),
             "{md}"
         );
+        // K = 7's +15 ± ~13 is not inside ±10% of K = 5's 510 (±51)? It is: the interval lies
+        // within (-51, +51), and K = 5 beats K = 2.
         assert!(line("saturate").contains("**agrees"), "{md}");
+        assert!(line("saturate").contains("Gains saturate at about K = 5 ("), "{md}");
         // Without the bc3 cells there is nothing to compare with.
         let mut none = String::new();
         ablation_section(

@@ -5,7 +5,10 @@ use std::fmt::Write as _;
 use bc3_core::stats;
 
 use super::grouping::{Role, at_step, bc3_label, common_bias_steps, comparison_kind, return_at, role, with_role};
-use super::verdict::{NEEDS_SEEDS, closer_claim, diff_ci, diff_verdict, fmt_ci, fmt_values, sign_verdict, verdict};
+use super::verdict::{
+    EQUIVALENCE_MARGIN, NEEDS_SEEDS, closer_claim, diff_ci, diff_verdict, fmt_ci, fmt_values, sign_verdict, verdict,
+    within_margin,
+};
 use crate::experiments::results::RunResults;
 
 /// What a BC3 claim against other methods says in an experiment of BC3 variants only.
@@ -52,27 +55,43 @@ impl Estimator {
 /// A claim's test: each compared group's per-seed values -> (its numbers, its verdict).
 type ClaimTest<'a> = dyn Fn(&[Vec<f64>]) -> (String, &'static str) + 'a;
 
-/// One claim's numbers under one estimator at `step`: what the line says after the claim.
+/// One claim's numbers under one estimator at `step`: what the line says after the claim, and
+/// the verdict it states.
 fn claim_text(
     step: u64,
     sets: &[(&str, &[&RunResults])],
     test: &ClaimTest<'_>,
     estimator: Estimator,
     soft: bool,
-) -> String {
+) -> (String, &'static str) {
     let values: Vec<Vec<f64>> = sets
         .iter()
         .map(|(_, rs)| at_step(rs, step, |r, b| estimator.bias(r, b, soft)))
         .collect();
     let (numbers, v) = test(&values);
-    format!("{}: {numbers} → **{v}**", estimator.label())
+    (format!("{}: {numbers} → **{v}**", estimator.label()), v)
+}
+
+/// One Figure-1 claim's verdicts against the plain return, as the page states them, carried as
+/// data to the cross-experiment table: the claim, then its verdict under the mean of all
+/// critics and under the agents' own estimates.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct ClaimVerdict {
+    /// The claim as the page words it.
+    pub(super) claim: String,
+    /// Its verdict under the mean of all critics.
+    pub(super) mean_of_critics: String,
+    /// Its verdict under the agents' own estimates.
+    pub(super) own: String,
 }
 
 /// Figure 1's claims at the last bias step common to the runs involved (rows after the first
 /// update only), for the plain and the soft return. Each claim is judged under the mean of all
 /// critics (one estimator for every algorithm) with the agents' own estimates beside it; the
 /// theorems' signed ordering (bias DDPG >= BC3 >= SAC) stands beside the paper's |bias| claims.
-pub(super) fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) {
+/// Returns the plain-return claims' verdicts, as written.
+pub(super) fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]) -> Vec<ClaimVerdict> {
+    let mut verdicts = Vec::new();
     let last_step = |sets: &[&[&RunResults]]| {
         let all: Vec<&RunResults> = sets.iter().flat_map(|s| s.iter().copied()).collect();
         common_bias_steps(&all).last().copied()
@@ -89,10 +108,17 @@ pub(super) fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]
             let slices: Vec<&[&RunResults]> = sets.iter().map(|(_, rs)| *rs).collect();
             let text = match last_step(&slices) {
                 Some(step) => {
-                    let parts: Vec<String> = estimators
+                    let (parts, said): (Vec<String>, Vec<&str>) = estimators
                         .iter()
                         .map(|e| claim_text(step, &sets, test, *e, soft))
-                        .collect();
+                        .unzip();
+                    if !soft {
+                        verdicts.push(ClaimVerdict {
+                            claim: claim.clone(),
+                            mean_of_critics: said[0].to_owned(),
+                            own: said[1].to_owned(),
+                        });
+                    }
                     format!("at step {step}: {}", parts.join("; beside it, "))
                 }
                 None => "no bias step after the first update common to these runs yet".into(),
@@ -185,6 +211,7 @@ pub(super) fn bias_claims(md: &mut String, groups: &[(String, Vec<&RunResults>)]
         }
     }
     md.push('\n');
+    verdicts
 }
 
 /// "BC3 learns at least as well": BC3's final return against every other algorithm's.
@@ -247,7 +274,8 @@ fn untrained_return(r: &RunResults) -> Option<f64> {
 
 /// Figure 2's "DDPG fails to make any progress on Humanoid": per seed, the return at `step`
 /// minus the untrained policy's, with its Student-t 95% CI over seeds. An interval above 0 is
-/// progress (the claim disagrees); one that includes 0 finds none at this budget.
+/// progress (the claim disagrees); one below 0, or wholly inside ±[`EQUIVALENCE_MARGIN`] of the
+/// untrained return, shows none (agrees); one that merely includes 0 is too short to tell.
 pub(super) fn ddpg_progress_claim(md: &mut String, groups: &[(String, Vec<&RunResults>)], step: u64) {
     for (name, rs) in with_role(groups, Role::Ddpg) {
         let gains: Vec<f64> = rs
@@ -255,15 +283,24 @@ pub(super) fn ddpg_progress_claim(md: &mut String, groups: &[(String, Vec<&RunRe
             .filter_map(|r| Some(return_at(r, step)? - untrained_return(r)?))
             .collect();
         let mean = stats::mean(&gains);
+        let untrained: Vec<f64> = rs.iter().filter_map(|r| untrained_return(r)).collect();
+        let margin = EQUIVALENCE_MARGIN * stats::mean(&untrained).abs();
         let text = match stats::ci95(&gains) {
             Some(h) => {
+                // "No progress" needs evidence: the gain's whole interval inside the margin (or
+                // below 0); an interval that merely includes 0 is too short to tell.
                 let v = match verdict((mean, h), true) {
-                    "agrees" => "progress: disagrees",
-                    "disagrees" => "worse than untrained: agrees",
-                    v if v.starts_with("too short") => {
-                        "no detectable progress (the 95% CI includes 0): agrees as far as these seeds tell"
-                    }
-                    other => other,
+                    "agrees" => "progress: disagrees".to_owned(),
+                    "disagrees" => "worse than untrained: agrees".to_owned(),
+                    _ if within_margin((mean, h), margin) => format!(
+                        "no progress beyond ±{:.0}% of the untrained return (±{margin:.1}): agrees",
+                        EQUIVALENCE_MARGIN * 100.0
+                    ),
+                    v if v.starts_with("too short") => format!(
+                        "too short to tell (the 95% CI includes 0 but reaches beyond ±{:.0}% of the untrained return, ±{margin:.1})",
+                        EQUIVALENCE_MARGIN * 100.0
+                    ),
+                    other => other.to_owned(),
                 };
                 format!("{} (n = {}) → **{v}**", fmt_ci((mean, Some(h)), 1), gains.len())
             }
@@ -389,7 +426,23 @@ mod tests {
             .enumerate()
             .map(|(s, &g)| curve(s as u64, g))
             .collect();
-        assert!(line(&flat).contains("**no detectable progress"), "{}", line(&flat));
+        // An interval that includes 0 but reaches beyond ±10% of the untrained 11 (±1.1): the
+        // claim of no progress is not shown (it used to read as agreement).
+        assert!(
+            line(&flat).contains("**too short to tell (the 95% CI includes 0 but reaches beyond ±10%"),
+            "{}",
+            line(&flat)
+        );
+        let still: Vec<RunResults> = [-0.1, 0.0, 0.1]
+            .iter()
+            .enumerate()
+            .map(|(s, &g)| curve(s as u64, g))
+            .collect();
+        assert!(
+            line(&still).contains("no progress beyond ±10% of the untrained return (±1.1): agrees**"),
+            "{}",
+            line(&still)
+        );
         assert!(line(&rising[..1]).contains(NEEDS_SEEDS));
         // Without an evaluation before the first update, the first one stands for the untrained policy.
         let mut late = curve(0, 0.0);

@@ -224,7 +224,7 @@ mod tests {
                 runs.push(r);
             }
             let mut md = String::new();
-            section(&mut md, "p", &runs, dir.path(), dir.path()).unwrap();
+            section(&mut md, "p", &runs, dir.path(), dir.path(), dir.path()).unwrap();
             md.lines().find(|l| l.starts_with("- P(BC3 > sac)")).unwrap().to_owned()
         };
         // 5 seeds wholly above 5 others: the interval excludes 0.5 and p = 2 / 252.

@@ -8,6 +8,7 @@
 //! here is tuned or entered by hand.
 
 mod across;
+mod census;
 mod claims;
 mod few_run;
 #[cfg(test)]
@@ -16,6 +17,8 @@ mod grouping;
 mod section;
 mod tables;
 mod verdict;
+
+use census::Census;
 
 use std::path::{Path, PathBuf};
 
@@ -96,6 +99,8 @@ pub fn run(args: &ReportArgs) -> Result<()> {
            1M steps; none reports returns at these short\n  \
            budgets, so no equal-step comparison with them is possible from these runs.\n\n",
     );
+    let header_len = md.len();
+    let sweeps = section::sweeps_dir(&args.results);
     let mut across = Vec::new();
     let mut all_runs = Vec::new();
     for dir in &experiments {
@@ -107,7 +112,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             continue;
         }
         let runs = find_runs(std::slice::from_ref(dir))?;
-        let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir)?;
+        let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir, &sweeps)?;
         let paths = runs
             .iter()
             .map(|r| (format!("{}-s{}", r.algo, r.seed), r.code_path.clone()))
@@ -117,6 +122,9 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     }
     claims_across(&mut md, &across);
     ablation_section(&mut md, &all_runs);
+    // The census goes first, after the header: it is about everything below it.
+    let census = Census::of(&md[header_len..]).paragraph();
+    md.insert_str(header_len, &census);
     write_atomic(&args.out, md.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::across::{ClaimVerdicts, parse_claims};
+use super::claims::ClaimVerdict;
 use super::claims::{bias_claims, ddpg_progress_claim, return_claims};
 use super::few_run::few_run_statistics;
 use super::grouping::{by_algo, common_eval_step};
@@ -13,10 +13,21 @@ use super::tables::{bias_protocol_line, bias_table, compute_line, provenance_lin
 use crate::experiments::plot::plot_runs;
 use crate::experiments::results::RunResults;
 
-/// The cells of `configs/sweeps/results/NAME.toml` with no finished run here, if that sweep
-/// file exists (run from the checkout's root).
-fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
-    let path = Path::new("configs/sweeps/results").join(format!("{name}.toml"));
+/// Where the sweep files of the experiments under `results` are: `configs/sweeps/results/`
+/// of the checkout that holds `results/` (whatever the working directory).
+pub(super) fn sweeps_dir(results: &Path) -> PathBuf {
+    let checkout = results
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    checkout.join("configs/sweeps/results")
+}
+
+/// The cells of the sweep file `NAME.toml` in `sweeps` with no finished run here, if that sweep
+/// file exists (its path is shown from the checkout's root).
+fn missing_cells(sweeps: &Path, name: &str, runs: &[RunResults]) -> Option<String> {
+    let path = sweeps.join(format!("{name}.toml"));
+    let shown = Path::new("configs/sweeps/results").join(format!("{name}.toml"));
     let sweep: toml::Table = toml::from_str(&std::fs::read_to_string(&path).ok()?).ok()?;
     let seeds: Vec<u64> = sweep
         .get("seeds")?
@@ -39,13 +50,13 @@ fn missing_cells(name: &str, runs: &[RunResults]) -> Option<String> {
         }
     }
     Some(if missing.is_empty() {
-        format!("All {expected} cells of `{}` are in.", path.display())
+        format!("All {expected} cells of `{}` are in.", shown.display())
     } else {
         format!(
             "**Incomplete:** {} of the {expected} cells of `{}` {} finished; not yet run or cut off: {}. \
              Verdicts below use only the finished cells.",
             expected - missing.len(),
-            path.display(),
+            shown.display(),
             if expected - missing.len() == 1 { "has" } else { "have" },
             missing.join(", ")
         )
@@ -59,7 +70,8 @@ pub(super) fn section(
     runs: &[RunResults],
     fig_dir: &Path,
     page_dir: &Path,
-) -> Result<(String, ClaimVerdicts)> {
+    sweeps: &Path,
+) -> Result<(String, Vec<ClaimVerdict>)> {
     let stem = fig_dir.join(name);
     plot_runs(
         runs,
@@ -86,7 +98,7 @@ pub(super) fn section(
         e
     };
     let _ = writeln!(md, "## {name} ({})\n", envs.join(", "));
-    if let Some(missing) = missing_cells(name, &finished) {
+    if let Some(missing) = missing_cells(sweeps, name, &finished) {
         let _ = writeln!(md, "{missing}\n");
     }
     if !unfinished.is_empty() {
@@ -112,10 +124,7 @@ pub(super) fn section(
         let _ = writeln!(md, "{}\n", bias_protocol_line(&groups));
         bias_table(md, &groups);
         md.push_str("Claims of the paper's Figure 1:\n\n");
-        let mut text = String::new();
-        bias_claims(&mut text, &groups);
-        claims = parse_claims(&text);
-        md.push_str(&text);
+        claims = bias_claims(md, &groups);
     }
     let claim = if envs.iter().any(|e| e.starts_with("Humanoid") || e.starts_with("Ant")) {
         "BC3 learns better on high-dimensional tasks"
@@ -166,6 +175,34 @@ fn relative_to(path: &Path, base: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn missing_cells_are_found_from_the_results_directory_not_the_working_directory() {
+        assert_eq!(
+            sweeps_dir(Path::new("/lab/bc3/results")),
+            Path::new("/lab/bc3/configs/sweeps/results")
+        );
+        assert_eq!(sweeps_dir(Path::new("results")), Path::new("./configs/sweeps/results"));
+        let dir = tempfile::tempdir().unwrap();
+        let sweeps = sweeps_dir(&dir.path().join("results"));
+        std::fs::create_dir_all(&sweeps).unwrap();
+        let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/controlled/sac-table1-hopper.toml");
+        std::fs::write(
+            sweeps.join("x.toml"),
+            format!(
+                "name = \"x\"\nseeds = [0, 1]\nconfigs = [{:?}]\n",
+                config.display().to_string()
+            ),
+        )
+        .unwrap();
+        let line = missing_cells(&sweeps, "x", &[]).unwrap();
+        assert!(
+            line.starts_with("**Incomplete:** 0 of the 2 cells of `configs/sweeps/results/x.toml`")
+                && line.contains("sac-table1-Hopper-v5-s0, sac-table1-Hopper-v5-s1"),
+            "{line}"
+        );
+        assert!(missing_cells(&sweeps, "absent", &[]).is_none());
+    }
     use crate::experiments::report::claims::NO_OTHER_ALGORITHM;
     use crate::experiments::report::fixtures::ablation_run;
     use crate::experiments::report::verdict::PERMUTATION_GATE;
@@ -205,7 +242,7 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let mut md = String::new();
-        section(&mut md, "ablations", &runs, dir.path(), dir.path()).unwrap();
+        section(&mut md, "ablations", &runs, dir.path(), dir.path(), dir.path()).unwrap();
         // A variant of BC3 is not "another method": no P(BC3 > X), return gap or bias claim
         // between two of them (they are compared with bc3 across experiments instead).
         assert!(!md.contains("P(BC3 ("), "{md}");
@@ -215,7 +252,7 @@ mod tests {
         // A lone bc3 group (its experiment's other cells not finished) has no variants to point to.
         let alone: Vec<RunResults> = runs.iter().filter(|r| r.algo == "bc3-k2").cloned().collect();
         let mut md = String::new();
-        section(&mut md, "alone", &alone, dir.path(), dir.path()).unwrap();
+        section(&mut md, "alone", &alone, dir.path(), dir.path(), dir.path()).unwrap();
         assert!(!md.contains(NO_OTHER_ALGORITHM), "{md}");
         assert_eq!(
             md.matches("no finished run of another algorithm in this experiment yet.")
@@ -231,7 +268,7 @@ mod tests {
             with_sac.push(r);
         }
         let mut md = String::new();
-        section(&mut md, "with-sac", &with_sac, dir.path(), dir.path()).unwrap();
+        section(&mut md, "with-sac", &with_sac, dir.path(), dir.path(), dir.path()).unwrap();
         assert!(
             md.contains("P(BC3 (bc3-k2) > sac)") && md.contains("P(BC3 (bc3-k7) > sac)"),
             "{md}"

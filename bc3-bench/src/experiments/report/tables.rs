@@ -226,7 +226,11 @@ pub(super) fn provenance_line(runs: &[RunResults]) -> String {
         1 if paths.contains_key(NOT_RECORDED) => format!(
             "Code path: **provenance not recorded** for {} (their `summary.json` predates bc3's provenance \
              record, so nothing says which kernel and code path ran {}).",
-            if runs.len() == 1 { "its one cell".to_owned() } else { format!("all {} cells", runs.len()) },
+            if runs.len() == 1 {
+                "its one cell".to_owned()
+            } else {
+                format!("all {} cells", runs.len())
+            },
             if runs.len() == 1 { "it" } else { "them" }
         ),
         1 => format!(

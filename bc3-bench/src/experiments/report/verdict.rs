@@ -71,9 +71,29 @@ pub(super) fn diff_verdict(a: &[f64], b: &[f64]) -> &'static str {
     diff_ci(a, b).map_or(NEEDS_SEEDS, |c| verdict(c, true))
 }
 
+/// The equivalence margin of the claims that assert the absence of a difference ("gains
+/// saturate", "fails to make any progress"): a difference counts as none only where its whole
+/// 95% interval lies within this fraction of the reference's mean return, either side.
+pub(super) const EQUIVALENCE_MARGIN: f64 = 0.10;
+
+/// Whether the 95% interval `(m, h)` lies inside `±margin`: evidence of no difference (an
+/// interval that merely includes 0 is not).
+pub(super) fn within_margin((m, h): (f64, f64), margin: f64) -> bool {
+    h.is_finite() && margin > 0.0 && m - h > -margin && m + h < margin
+}
+
+/// The verdict where the bootstrap interval of "closer to the true value" excludes 0 but
+/// Welch's t interval of the same difference does not: at 3 seeds a side a percentile bootstrap's
+/// interval is about half as wide as one with t-level coverage, so alone it overstates.
+pub(super) const BOOTSTRAP_ONLY: &str =
+    "too short to tell (the bootstrap interval excludes 0, Welch's t interval does not)";
+
 /// "|mean bias| of `left` below `right`'s": the difference of the groups' absolute mean biases
-/// (right - left) with its 95% stratified bootstrap interval over seeds (exact for few seeds),
-/// and the verdict: agrees where the interval lies above 0, disagrees below; none from fewer
+/// (right - left) with its 95% stratified bootstrap interval over seeds (exact for few seeds)
+/// and, around the same estimate, Welch's t interval (the standard error and degrees of freedom
+/// of the difference of the groups' means, which bound those of the difference of their
+/// absolute values), and the verdict: agrees where both intervals lie above 0, disagrees where
+/// both lie below ([`BOOTSTRAP_ONLY`] where the bootstrap alone would decide); none from fewer
 /// than 2 seeds a side or zero variance.
 pub(super) fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str) {
     if left.iter().chain(right).any(|v| v.is_nan()) {
@@ -89,8 +109,10 @@ pub(super) fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str
         BOOTSTRAP_RESAMPLES,
         BOOTSTRAP_SEED,
     );
+    let half = diff_ci(right, left).map_or(f64::NAN, |(_, h)| h);
+    let (wl, wh) = (i.estimate - half, i.estimate + half);
     let text = format!(
-        "|mean bias| {:.1} vs {:.1}; difference {:+.1} [{:+.1}, {:+.1}] ({}, n = {} and {})",
+        "|mean bias| {:.1} vs {:.1}; difference {:+.1} [{:+.1}, {:+.1}] ({}, n = {} and {}), Welch's t [{:+.1}, {:+.1}]",
         stats::mean(left).abs(),
         stats::mean(right).abs(),
         i.estimate,
@@ -98,17 +120,21 @@ pub(super) fn closer_claim(left: &[f64], right: &[f64]) -> (String, &'static str
         i.high,
         resampling_label(i.resampling),
         left.len(),
-        right.len()
+        right.len(),
+        wl,
+        wh
     );
     // No permutation gate here, unlike P(BC3 > X): relabelling runs between groups whose
     // biases have opposite signs pulls both means towards 0, so a test of |mean| differences
     // cannot reject even noiseless biases of +11 and -21 at 5 seeds each (p = 52 / 252).
     let v = if stats::sample_var(left) + stats::sample_var(right) == 0.0 {
         ZERO_VARIANCE
-    } else if i.low > 0.0 {
+    } else if i.low > 0.0 && wl > 0.0 {
         "agrees"
-    } else if i.high < 0.0 {
+    } else if i.high < 0.0 && wh < 0.0 {
         "disagrees"
+    } else if i.low > 0.0 || i.high < 0.0 {
+        BOOTSTRAP_ONLY
     } else {
         "too short to tell (the 95% interval includes 0)"
     };
@@ -176,8 +202,13 @@ mod tests {
             v.starts_with("too short"),
             "the straddling group's interval reaches below 0: {v}"
         );
-        let (_, v) = closer_claim(&[0.0, 0.1, -0.1], &[40.0, 50.0, 60.0]);
+        let (text, v) = closer_claim(&[0.0, 0.1, -0.1], &[40.0, 50.0, 60.0]);
         assert_eq!(v, "agrees");
+        // Welch's t: d = 50, se = sqrt(0.01 / 3 + 100 / 3), df = 2.0002, t = 4.3024.
+        assert!(text.contains("Welch's t [+25.2, +74.8]"), "{text}");
+        // 3 seeds a side that the exact bootstrap separates but Welch's t interval does not.
+        let (text, v) = closer_claim(&[0.0, 1.0, 2.0], &[2.0, 6.0, 10.0]);
+        assert_eq!(v, BOOTSTRAP_ONLY, "{text}");
         assert_eq!(closer_claim(&[1.0, 1.0], &[2.0, 2.0]).1, ZERO_VARIANCE);
         assert_eq!(closer_claim(&[1.0], &[2.0, 3.0]).1, NEEDS_SEEDS);
     }
@@ -196,6 +227,17 @@ mod tests {
         assert_eq!(sign_verdict(&[5.0, 6.0, 7.0], true), "agrees");
         assert_eq!(sign_verdict(&[5.0, f64::NAN], true), "not measured by these runs");
         assert_eq!(fmt_values(&[3.0], 1), "3.0 (1 seed: no interval)");
+    }
+
+    #[test]
+    fn no_difference_needs_the_whole_interval_inside_the_margin() {
+        assert!(within_margin((1.0, 2.0), 5.0));
+        assert!(
+            !within_margin((1.0, 5.0), 5.0),
+            "an interval that includes 0 is not enough"
+        );
+        assert!(!within_margin((4.0, 2.0), 5.0));
+        assert!(!within_margin((0.0, f64::NAN), 5.0));
     }
 
     #[test]
