@@ -51,8 +51,10 @@ fn build_commit() -> String {
             println!("cargo::rerun-if-changed={path}");
         }
     }
+    // Every tracked file of the checkout, not only the crate's: `ls-files` run from the crate's
+    // directory (a build script's working directory) would list that subtree alone.
     if let Some(top) = git(&["rev-parse", "--show-toplevel"])
-        && let Some(files) = git(&["ls-files", "-z"])
+        && let Some(files) = git(&["-C", top.trim(), "ls-files", "-z"])
     {
         let top = std::path::Path::new(top.trim());
         for file in files.split('\0').filter(|f| !f.is_empty()) {

@@ -93,11 +93,24 @@ fn de<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("drawing failed: {e}")
 }
 
-/// One curve of one panel: a label, its colour index, and `(x, mean, std)` points.
+/// One curve of one panel: a label, its colour index, and `(x, mean, std)` points, the band
+/// drawn at mean ± std unless `interval` gives each point's own `(low, high)` (an asymmetric
+/// bootstrap interval).
 pub(crate) struct Series {
     pub(crate) label: String,
     pub(crate) colour: usize,
     pub(crate) points: Vec<(f64, f64, f64)>,
+    pub(crate) interval: Option<Vec<(f64, f64)>>,
+}
+
+impl Series {
+    /// Each point's band, `(low, high)`.
+    fn band(&self) -> Vec<(f64, f64)> {
+        match &self.interval {
+            Some(iv) => iv.clone(),
+            None => self.points.iter().map(|p| (p.1 - p.2, p.1 + p.2)).collect(),
+        }
+    }
 }
 
 /// One panel: a title and its curves.
@@ -122,9 +135,9 @@ fn draw_panels<DB: DrawingBackend>(
     let areas = body.split_evenly((rows, cols));
     let range = |ps: &[&Series]| {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for p in ps.iter().flat_map(|s| &s.points) {
-            lo = lo.min(p.1 - p.2);
-            hi = hi.max(p.1 + p.2);
+        for (l, h) in ps.iter().flat_map(|s| s.band()) {
+            lo = lo.min(l);
+            hi = hi.max(h);
         }
         if !lo.is_finite() {
             (0.0, 1.0)
@@ -186,8 +199,9 @@ fn draw_panels<DB: DrawingBackend>(
             .map_err(de)?;
         for s in &series {
             let colour = COLOURS[s.colour % COLOURS.len()];
-            let mut band: Vec<(f64, f64)> = s.points.iter().map(|p| (p.0, p.1 + p.2)).collect();
-            band.extend(s.points.iter().rev().map(|p| (p.0, p.1 - p.2)));
+            let bounds = s.band();
+            let mut band: Vec<(f64, f64)> = s.points.iter().zip(&bounds).map(|(p, b)| (p.0, b.1)).collect();
+            band.extend(s.points.iter().zip(&bounds).rev().map(|(p, b)| (p.0, b.0)));
             chart
                 .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled())))
                 .map_err(de)?;
@@ -349,6 +363,7 @@ pub fn plot_runs(runs: &[RunResults], out: &Path, title: Option<&str>) -> Result
                             .into_iter()
                             .map(|(s, m, sd)| (s as f64 * scale, m, sd))
                             .collect(),
+                        interval: None,
                     }
                 })
                 .collect();
@@ -407,12 +422,14 @@ fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str
                     label: "true value (soft Monte-Carlo return)".into(),
                     colour: 1,
                     points: curve(&|b| b.soft_true_value),
+                    interval: None,
                 }
             } else {
                 Series {
                     label: "true value (Monte-Carlo return)".into(),
                     colour: 1,
                     points: curve(&|b| b.true_value),
+                    interval: None,
                 }
             };
             let mut series = vec![
@@ -420,6 +437,7 @@ fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str
                     label: "own estimate (target rule)".into(),
                     colour: 0,
                     points: curve(&|b| b.estimate),
+                    interval: None,
                 },
                 truth,
             ];
@@ -434,6 +452,7 @@ fn write_bias_figure(runs: &[&RunResults], stem: &Path, scale: f64, x_desc: &str
                     label: "mean of all critics".into(),
                     colour: 2,
                     points: curve(&|b| b.mean_estimate),
+                    interval: None,
                 });
             }
             Panel {

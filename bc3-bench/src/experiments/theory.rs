@@ -396,6 +396,7 @@ fn figure(out: &std::path::Path, cells: &[Cell], config: &SuiteConfig) -> Result
                         label: name.clone(),
                         colour,
                         points,
+                        interval: None,
                     })
                 })
                 .collect();

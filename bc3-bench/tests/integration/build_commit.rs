@@ -61,10 +61,18 @@ fn an_unstaged_edit_of_a_tracked_file_makes_the_build_dirty() {
     let head = git(&dir, &["rev-parse", "HEAD"]).trim().to_owned();
 
     assert_eq!(built_commit(&dir), head, "a clean tree");
+    // The edited file is outside the crate's directory (the build script's working directory),
+    // as most of a checkout is: the script must watch the whole checkout's tracked files. Each
+    // edit comes a second after the build before it, as a person's would (cargo judges a file
+    // by its modification time).
+    let edit = |text: &str| {
+        std::thread::sleep(std::time::Duration::from_millis(1100));
+        std::fs::write(dir.join("notes.md"), text).unwrap();
+    };
     // Edited, never staged: the index and HEAD are as they were.
-    std::fs::write(dir.join("notes.md"), "edited, not staged\n").unwrap();
+    edit("edited, not staged\n");
     assert_eq!(built_commit(&dir), format!("{head}+dirty"), "an unstaged edit");
-    std::fs::write(dir.join("notes.md"), "as committed\n").unwrap();
+    edit("as committed\n");
     assert_eq!(built_commit(&dir), head, "the edit undone");
     // An untracked file is not part of the commit's tree and leaves the build clean.
     std::fs::write(dir.join("scratch.txt"), "untracked\n").unwrap();

@@ -258,7 +258,7 @@ pub(super) fn return_claims(md: &mut String, groups: &[(String, Vec<&RunResults>
 
 /// The untrained policy's return of a run: the mean of its evaluations at or before
 /// `learning_starts` (no update has changed the policy yet), else its first evaluation.
-fn untrained_return(r: &RunResults) -> Option<f64> {
+pub(super) fn untrained_return(r: &RunResults) -> Option<f64> {
     let before: Vec<f64> = r
         .eval
         .iter()

@@ -182,6 +182,7 @@ pub(super) fn few_run_statistics(
                     .zip(bootstrap::performance_profile(sc, &taus))
                     .map(|(&t, f)| (t, f, 0.0))
                     .collect(),
+                interval: None,
             })
             .collect();
         let profile = PathBuf::from(format!("{}-profile", stem.display()));

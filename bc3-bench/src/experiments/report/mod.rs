@@ -16,6 +16,7 @@ mod fixtures;
 mod grouping;
 mod section;
 mod tables;
+mod tasks;
 mod verdict;
 
 use census::Census;
@@ -122,6 +123,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     }
     claims_across(&mut md, &across);
     ablation_section(&mut md, &all_runs);
+    tasks::tasks_section(&mut md, &all_runs, &fig_dir, &page_dir)?;
     // The census goes first, after the header: it is about everything below it.
     let census = Census::of(&md[header_len..]).paragraph();
     md.insert_str(header_len, &census);

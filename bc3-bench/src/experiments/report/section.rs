@@ -158,7 +158,7 @@ pub(super) fn theory_section(md: &mut String, dir: &Path, page_dir: &Path) -> Re
 }
 
 /// `path` as seen from `base` (both relative to the working directory), with `..` steps.
-fn relative_to(path: &Path, base: &Path) -> String {
+pub(super) fn relative_to(path: &Path, base: &Path) -> String {
     let comps = |p: &Path| -> Vec<String> {
         p.components()
             .filter(|c| !matches!(c, std::path::Component::CurDir))

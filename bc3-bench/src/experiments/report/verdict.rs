@@ -151,16 +151,27 @@ pub(super) const PERMUTATION_LEVEL: f64 = 0.05;
 pub(super) const PERMUTATION_GATE: &str =
     "too short to tell (the interval excludes 0.5, but the exact rank test does not reach 5%)";
 
+/// A p-value to three decimals, or in scientific notation below 0.001 (a stratified test over
+/// several tasks reaches 2.5e-4, which three decimals would print as 0).
+fn fmt_p(p: f64) -> String {
+    if p > 0.0 && p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 /// The rank test as the page prints it: its p-value, its relabellings, and the least p
 /// these seed counts allow.
 pub(super) fn permutation_label(t: &permutation::PermutationTest) -> String {
     match t.relabelling {
         permutation::Relabelling::Exact { count } => format!(
-            "rank test p = {:.3}, exact over all {count} relabellings, the least p these seeds allow {:.3}",
-            t.p_value, t.least_p_value
+            "rank test p = {}, exact over all {count} relabellings, the least p these seeds allow {}",
+            fmt_p(t.p_value),
+            fmt_p(t.least_p_value)
         ),
         permutation::Relabelling::Random { count } => {
-            format!("rank test p = {:.3}, over {count} random relabellings", t.p_value)
+            format!("rank test p = {}, over {count} random relabellings", fmt_p(t.p_value))
         }
     }
 }
