@@ -4,7 +4,8 @@
 # the one release profile, and the Python package's tests:
 #   1. the CPU build (flex + ndarray: what `scripts/run.sh` and `cargo bc3` build), every test;
 #   2. the Python package: scripts/test_python.sh (a fresh venv, `pip install ./bc3-py[test]`,
-#      pytest on bc3-py/tests).
+#      pytest on bc3-py/tests), then scripts/test_wheel.sh (the manylinux wheel of
+#      scripts/build_wheel.sh, installed and trained with in a venv without Rust on PATH).
 #   scripts/test.sh --gpu adds (what .ci/run runs, so every landing tests the wgpu path):
 #   3. the GPU variant (`--no-default-features --features bc3-core/wgpu`: wgpu and flex, without
 #      the NdArray backend, which its tests do not use and which would cost ~3 min to compile a
@@ -62,8 +63,9 @@ if [ "$#" -gt 0 ] && [ "${BC3_GPU_TESTS:-0}" != 1 ]; then
   echo "test.sh: filtered run: the Python (and GPU) stages skipped (BC3_GPU_TESTS=1 runs them)" >&2
   exit 0
 fi
-stage 2 "the Python package (pip install ./bc3-py in a fresh venv, pytest)"
+stage 2 "the Python package (pip install ./bc3-py in a fresh venv, pytest; the manylinux wheel without Rust)"
 "$root/scripts/test_python.sh"
+"$root/scripts/test_wheel.sh"
 if [ "$gpu" != 1 ]; then
   echo "test.sh: [${SECONDS}s] done (the GPU variant's tests: scripts/test.sh --gpu)" >&2
   exit 0
