@@ -618,9 +618,13 @@ fn gemm_columns_match_full([batch, m, k]: [usize; 3], cols: usize, full: usize) 
     blocked(cols) && blocked(full)
 }
 
-/// Rows of a member's product between two thread cuts: a multiple of every BLAS row tile
-/// (MKL's and the gemm crate's are at most 48 rows; vector lanes 8-16), so a row sits at the same
-/// position within its tile whichever range it falls in.
+/// Rows of a member's product between two thread cuts. Chosen, not derived: 64 is a multiple of
+/// the vector lanes (8-16 rows) and of the power-of-two row tiles, but not of the 24- and 48-row
+/// tiles some kernel variants use, so this rule alone does not prove that a row keeps its place
+/// in its tile whichever range it falls in. What bc3 guarantees is what the property test
+/// `thread_invariance_shapes` shows: the same bits at 1-64 threads for members 1-8, batches
+/// 1-1024 and widths 1-1024 (random shapes from a fixed seed, and every batch of 64q + 1 rows up
+/// to 1024), with both kernels.
 const ROW_ALIGN: usize = 64;
 
 /// `threads` contiguous ranges `[from, to)` covering `rows` = `batch * m` output rows of the
@@ -634,7 +638,7 @@ const ROW_ALIGN: usize = 64;
 /// depends on the row count too, and their rows are cheap) and for products deeper than
 /// [`MAX_SPLIT_DEPTH`] at most 64 columns wide (the gemm crate blocks their depth one way
 /// for calls of at most 64 x 64 and another for larger ones). The property test
-/// `thread_invariance_shapes` checks random shapes at 1-8 threads for both kernels.
+/// `thread_invariance_shapes` checks random shapes at 1-64 threads for both kernels.
 fn row_ranges(rows: usize, [m, n, k]: [usize; 3], threads: usize) -> Vec<(usize, usize)> {
     let whole_members = n < MIN_COLS_TO_SPLIT || (k > MAX_SPLIT_DEPTH && n <= 64);
     let align = if whole_members { m.max(1) } else { ROW_ALIGN };

@@ -1,6 +1,6 @@
 //! The fused ensemble layer gives the same bits at every thread count at every shape, not only
 //! at the presets' (see `thread_invariance`): a property test over member counts 1-8, batch
-//! sizes 1-1024, layer widths and 2-8 threads against 1 thread, forward and the three
+//! sizes 1-1024, layer widths 1-1024 and 2-64 threads against 1 thread, forward and the three
 //! gradients, for the gemm crate and MKL. Every batch of 64q + 1 rows up to 1024 is checked
 //! too: a thread cut at a multiple of 64 rows into such a member left a 1-row piece, which the
 //! gemm crate computes with its matrix-vector kernel, in another order than the blocked one the
@@ -94,13 +94,16 @@ fn compare(case: Case, gemm: bool) -> Result<(), String> {
     }
 }
 
-/// Widths of a layer: narrow ones (a critic's output, an action), and up to a Humanoid input.
+/// Widths of a layer: narrow ones (a critic's output, an action), up to a Humanoid input, and
+/// hidden layers up to 1024 units.
 fn width() -> impl Strategy<Value = usize> {
-    prop_oneof![1..=20usize, 21..=400usize]
+    prop_oneof![1..=20usize, 21..=400usize, 401..=1024usize]
 }
 
 fn cases() -> impl Strategy<Value = Case> {
-    (1..=8usize, any::<bool>(), 1..=1024usize, width(), width(), 2..=8usize).prop_map(
+    // Up to 64 threads (`--threads 0` on a cluster node; oversubscribed here, which changes
+    // only the timing: the split is by the pool's size, not by the cores).
+    (1..=8usize, any::<bool>(), 1..=1024usize, width(), width(), 2..=64usize).prop_map(
         |(members, shared, batch, d_in, d_out, threads)| Case {
             members,
             shared,
@@ -135,7 +138,7 @@ fn check(gemm: bool) {
                 batch: 64 * q + 1,
                 d_in,
                 d_out,
-                threads: 2 + q % 7,
+                threads: [2, 3, 5, 8, 16, 32, 48, 64][q % 8],
             };
             if let Err(e) = compare(case, gemm) {
                 failures.push(e);
@@ -151,12 +154,12 @@ fn check(gemm: bool) {
 }
 
 #[test]
-fn every_shape_gives_the_same_bits_at_1_to_8_threads_with_the_gemm_crate() {
+fn every_shape_gives_the_same_bits_at_1_to_64_threads_with_the_gemm_crate() {
     check(true);
 }
 
 #[test]
-fn every_shape_gives_the_same_bits_at_1_to_8_threads_with_mkl() {
+fn every_shape_gives_the_same_bits_at_1_to_64_threads_with_mkl() {
     if mkl_loaded_or_skip() {
         check(false);
     }
