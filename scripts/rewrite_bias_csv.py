@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Rewrites committed bias.csv / bias-pairs.csv files to the current columns (issue 37, item 3).
+"""Rewrites committed bias.csv / bias-pairs.csv files to the current columns and meanings.
 
 The column `true_value_sem` held two quantities under one name: the SEM over all M x R returns in
 files written before 2026-12-15, the SEM over the M pairs (ddof 0) after. The current columns are
@@ -7,8 +7,15 @@ files written before 2026-12-15, the SEM over the M pairs (ddof 0) after. The cu
 is recomputed here from the run's own `bias-pairs.csv` (every pair's mean return and estimate), so
 every committed row states the same quantity; rows written since 2026-12-15 are first checked to
 give back their stored ddof-0 value. Columns a file lacks are written empty (Option fields) or NaN
-(measurements it never made), as bc3 reads them. Usage: scripts/rewrite_bias_csv.py results/
+(measurements it never made), as bc3 reads them.
+
+`member_std` (the std of Q across the K critics at a pair; in bias.csv its mean over pairs) is the
+sample std, ddof 1, since 2026-12-24: a run's summary.json says so with "member_std_ddof": 1.
+Files of a run whose summary.json lacks that key hold the ddof-0 std (population over the K
+critics) and are rescaled by sqrt(K / (K - 1)) (NaN for one critic), after which its summary.json
+gets the key, so a second pass changes nothing. Usage: scripts/rewrite_bias_csv.py results/
 """
+import json
 import csv
 import math
 import pathlib
@@ -44,8 +51,30 @@ def write(path, header, rows):
     tmp.replace(path)
 
 
+def members_of(bias_path, rows):
+    """K, from the rows' `members` column, else the run's config."""
+    ks = {r.get("members", "") for r in rows} - {""}
+    if ks:
+        (k,) = ks
+        return int(k)
+    config = bias_path.with_name("config.toml").read_text()
+    for line in config.splitlines():
+        key, _, value = line.partition("=")
+        if key.strip() == "members":
+            return int(value.strip())
+    raise ValueError(f"{bias_path}: no member count in its rows or config.toml")
+
+
+def to_ddof1(value, k):
+    """A ddof-0 std over k values as the ddof-1 one."""
+    x = float(value)
+    return "NaN" if k < 2 or math.isnan(x) else fmt(x * math.sqrt(k / (k - 1)))
+
+
 def rewrite(bias_path):
     pairs_path = bias_path.with_name("bias-pairs.csv")
+    summary_path = bias_path.with_name("summary.json")
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
     pairs = list(csv.DictReader(pairs_path.open()))
     by_step = {}
     for p in pairs:
@@ -66,11 +95,23 @@ def rewrite(bias_path):
         r["true_value_sem_pairs"] = fmt(sem(true, 1))
         r["soft_true_value_sem_pairs"] = fmt(sem(soft, 1))
         r["bias_sem_pairs"] = fmt(sem(bias, 1))
+    ddof0 = summary is not None and summary.get("member_std_ddof") != 1
+    if ddof0:
+        k = members_of(bias_path, rows)
+        for r in rows:
+            r["member_std"] = to_ddof1(r["member_std"], k)
+        for p in pairs:
+            p["member_std"] = to_ddof1(p["member_std"], k)
     write(bias_path, BIAS, rows)
     for p in pairs:
         for col in PAIRS:
             p.setdefault(col, "NaN")
     write(pairs_path, PAIRS, pairs)
+    if ddof0:
+        summary["member_std_ddof"] = 1
+        tmp = summary_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(summary, indent=2) + "\n")
+        tmp.replace(summary_path)
     return len(rows)
 
 

@@ -1,7 +1,7 @@
 //! The small interface the trainer drives: act, update, and what an update reports.
 
 use bc3_core::ReplayBuffer;
-use bc3_core::stats::std;
+use bc3_core::stats::sample_var;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -240,10 +240,18 @@ impl CriticEstimates {
             .collect()
     }
 
-    /// The std (ddof 0) over members at every pair: `[n]`.
+    /// The sample std (ddof 1) over members at every pair, so that ensembles of different K
+    /// compare: `[n]`; NaN for one member, which has no spread to estimate.
     pub fn member_std(&self) -> Vec<f64> {
         (0..self.len())
-            .map(|j| std(&self.column(j).collect::<Vec<f64>>()))
+            .map(|j| {
+                let values: Vec<f64> = self.column(j).collect();
+                if values.len() < 2 {
+                    f64::NAN
+                } else {
+                    sample_var(&values).sqrt()
+                }
+            })
             .collect()
     }
 }

@@ -229,6 +229,9 @@ fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: 
         // Bit-identical reruns need the same product code path (MKL and the gemm crate, and
         // their AVX2 and AVX-512 paths, round differently), so every summary says what ran.
         "matrix_products": bc3_core::kernels::blas::describe(),
+        // bias.csv's and bias-pairs.csv's `member_std`: the sample std over the critics (ddof 1);
+        // files of earlier bc3s (ddof 0, no such key) are rescaled by scripts/rewrite_bias_csv.py.
+        "member_std_ddof": 1,
         "provenance": at.provenance,
         // Where this invocation resumed a checkpoint: what wrote it (the run's earlier part),
         // `null` for a run that ran start to end in one process.

@@ -74,3 +74,60 @@ fn every_committed_csv_has_the_current_columns() {
     );
     assert!(checked >= 100, "only {checked} CSVs found under {}", results.display());
 }
+
+/// `member_std` has one meaning in every committed file: the sample std (ddof 1) over the
+/// critics. Every run with bias files says so in its summary.json (`member_std_ddof = 1`, written
+/// by bc3 since 2026-12-24 or by `scripts/rewrite_bias_csv.py` when it rescaled older files), and
+/// where the numbers themselves can tell (K = 2 with the min as the own estimate: mean - min is
+/// half the distance of the two critics, the ddof-1 std over sqrt 2) every pair agrees.
+#[test]
+fn every_committed_member_std_is_the_ddof_1_std() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../results");
+    let (mut runs, mut pairs_checked, mut wrong) = (0, 0, Vec::new());
+    for experiment in fs::read_dir(&results).expect("results/").flatten() {
+        for run in fs::read_dir(experiment.path()).into_iter().flatten().flatten() {
+            let dir = run.path();
+            if !dir.join(RunDir::BIAS).is_file() {
+                continue;
+            }
+            runs += 1;
+            let summary: serde_json::Value = fs::read_to_string(dir.join("summary.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or_default();
+            if summary.get("member_std_ddof").and_then(|v| v.as_i64()) != Some(1) {
+                wrong.push(format!(
+                    "{}: summary.json does not say member_std_ddof = 1",
+                    dir.display()
+                ));
+                continue;
+            }
+            let config = fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+            let min_of_two = config.contains("members = 2") && config.contains("target_rule = \"min\"");
+            if !min_of_two {
+                continue;
+            }
+            let mut reader = csv::Reader::from_path(dir.join(RunDir::BIAS_PAIRS)).expect("bias-pairs.csv");
+            for row in reader.deserialize::<PairValue>() {
+                let p = row.expect("a pair row");
+                let want = (p.mean_estimate - p.estimate) * std::f64::consts::SQRT_2;
+                if (want - p.member_std).abs() > 1e-6 * (1.0 + want.abs()) {
+                    wrong.push(format!(
+                        "{}: pair {} at step {}: member_std {} is not (mean - min) * sqrt 2 = {want}",
+                        dir.display(),
+                        p.index,
+                        p.step,
+                        p.member_std
+                    ));
+                    break;
+                }
+                pairs_checked += 1;
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    assert!(
+        runs >= 40 && pairs_checked >= 1000,
+        "{runs} runs, {pairs_checked} pairs"
+    );
+}

@@ -271,8 +271,8 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
         threads: 1,
         max_steps: 0,
     };
-    // Three "critics" at analytic + {0, 3, 9}: own rule = the min (+0), mean = +4, population
-    // std across members = sqrt(((0-4)^2 + (3-4)^2 + (9-4)^2) / 3) = sqrt(14).
+    // Three "critics" at analytic + {0, 3, 9}: own rule = the min (+0), mean = +4, sample std
+    // (ddof 1) across members = sqrt(((0-4)^2 + (3-4)^2 + (9-4)^2) / 2) = sqrt(21).
     let estimate = |obs: &[f32], act: &[f32], n: usize| -> CriticEstimates {
         let truth: Vec<f64> = (0..n)
             .map(|j| {
@@ -305,7 +305,7 @@ fn both_estimators_and_the_member_spread_are_measured_with_pair_level_errors() {
     assert_eq!((r.members, r.updates), (Some(3), Some(3)));
     assert!(r.bias.abs() < 1e-6, "own estimate is exact: {}", r.bias);
     assert!((r.mean_bias - 4.0).abs() < 1e-6, "member mean is +4: {}", r.mean_bias);
-    assert!((r.member_std - 14f64.sqrt()).abs() < 1e-9, "{}", r.member_std);
+    assert!((r.member_std - 21f64.sqrt()).abs() < 1e-9, "{}", r.member_std);
     for p in &r.per_pair {
         assert!((p.mean_estimate - p.estimate - 4.0).abs() < 1e-6);
     }
@@ -410,9 +410,11 @@ fn results_do_not_depend_on_lanes_or_threads() {
         .unwrap()
         .per_pair
     };
-    let a = run(5, 1);
-    assert_eq!(a, run(64, 2));
-    assert_eq!(a, run(1, 2));
+    // Compared as printed (every f64 to its last digit): one critic's member_std is NaN (no
+    // spread to estimate), which no two values equal.
+    let a = format!("{:?}", run(5, 1));
+    assert_eq!(a, format!("{:?}", run(64, 2)));
+    assert_eq!(a, format!("{:?}", run(1, 2)));
 }
 
 /// The message `measure_bias` refuses `buffer` under `config` with.
@@ -562,14 +564,15 @@ fn training_measures_bias_every_bias_every_steps() {
                 assert_ne!(r.soft_true_value, r.true_value);
             }
             // Both estimators: SAC's own is the min of its 2 critics, so it lies below their
-            // mean at every pair by exactly the half-distance (= the std of two values); DDPG's
-            // one critic is its own mean with no spread.
+            // mean at every pair by exactly the half-distance (= the sample std of two values
+            // over sqrt 2); DDPG's one critic is its own mean, with no spread to estimate.
             assert_eq!(r.members, Some(preset.members));
             // One update per env step after learning_starts (500).
             assert_eq!(r.updates, Some(r.step - 500));
             for p in &r.per_pair {
                 if preset.name == "ddpg" {
-                    assert_eq!((p.mean_estimate, p.member_std), (p.estimate, 0.0));
+                    assert_eq!(p.mean_estimate, p.estimate);
+                    assert!(p.member_std.is_nan(), "one critic: {}", p.member_std);
                 } else {
                     assert!(
                         p.estimate <= p.mean_estimate + 1e-9,
@@ -578,7 +581,7 @@ fn training_measures_bias_every_bias_every_steps() {
                     );
                     let gap = p.mean_estimate - p.estimate;
                     assert!(
-                        (gap - p.member_std).abs() < 1e-4 * (1.0 + gap),
+                        (gap * std::f64::consts::SQRT_2 - p.member_std).abs() < 1e-4 * (1.0 + gap),
                         "{gap} vs {}",
                         p.member_std
                     );

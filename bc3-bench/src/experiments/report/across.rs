@@ -332,8 +332,8 @@ mod tests {
         // The bc3 cells are read at 100k, not at their own 200k end.
         assert!(md.contains("| bc3 | 5 | independent | 3 | 510.0 ± "), "{md}");
         assert!(md.contains("| bc3-random-init | 5 | shared | 3 | 410.0 ± "), "{md}");
-        // ddof 1: 1.1 * sqrt(5 / 4).
-        assert!(md.contains(&format!("{:.2} ± ", 1.1 * (1.25f64).sqrt())), "{md}");
+        // bias.csv's member_std is the ddof-1 std already: shown as it is.
+        assert!(md.contains("| 1.10 ± "), "{md}");
         let line = |needle: &str| md.lines().find(|l| l.contains(needle)).unwrap_or_default().to_owned();
         assert!(
             line("Bagging plus random initialisation").ends_with("**agrees**"),

@@ -171,24 +171,11 @@ pub(super) fn compute_line(groups: &[(String, Vec<&RunResults>)]) -> Option<Stri
     ))
 }
 
-/// The across-critic std with ddof 1 (bias.csv's `member_std` is ddof 0 over the K critics,
-/// mean over pairs: scaling each pair's std by `sqrt(K / (K - 1))` scales the mean), so that
-/// K = 2 and K = 5 compare; NaN for one critic.
-pub(super) fn member_std_ddof1(r: &RunResults, b: &crate::experiments::results::BiasRow) -> f64 {
-    let k = b
-        .members
-        .or_else(|| {
-            r.agent
-                .get("members")
-                .and_then(|v| v.as_integer())
-                .and_then(|k| usize::try_from(k).ok())
-        })
-        .unwrap_or(0);
-    if k < 2 {
-        f64::NAN
-    } else {
-        b.member_std * (k as f64 / (k - 1) as f64).sqrt()
-    }
+/// The across-critic std, as bias.csv's `member_std` holds it: the sample std (ddof 1) over
+/// the K critics at each pair, mean over pairs, so that K = 2 and K = 5 compare; NaN for one
+/// critic (`docs/guide.md`).
+pub(super) fn member_std_ddof1(_: &RunResults, b: &crate::experiments::results::BiasRow) -> f64 {
+    b.member_std
 }
 
 /// What [`crate::experiments::results::code_paths_of`] says of a summary without provenance.
