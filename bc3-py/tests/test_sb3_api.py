@@ -148,7 +148,6 @@ REFUSED = [
     (TD3, {"n_steps": 3}, NotImplementedError, "n_steps"),
     (SAC, {"use_sde": True}, NotImplementedError, "use_sde"),
     (SAC, {"target_update_interval": 2}, NotImplementedError, "target_update_interval"),
-    (SAC, {"tensorboard_log": "tb"}, NotImplementedError, "tensorboard_log"),
     (SAC, {"ent_coef": "sometimes"}, ValueError, "ent_coef"),
     (SAC, {"ent_coef": "auto_0"}, ValueError, "ent_coef"),
     (SAC, {"verbose": 3}, NotImplementedError, "verbose"),

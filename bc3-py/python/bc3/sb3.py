@@ -33,7 +33,7 @@ import weakref
 
 import numpy as np
 
-from . import _bc3
+from . import _bc3, tensorboard
 from ._runtime import assets_dir
 from .agent import MODEL_SUFFIX, Agent, _env_id, _toml_value
 from .envs import KNOWN_IDS, make
@@ -77,9 +77,11 @@ _SINGLE_VALUED = {
     "n_steps": ((1,), "bc3's trainer bootstraps one-step targets only"),
     "use_sde": ((False,), "bc3 has no gSDE (state-dependent exploration)"),
     "target_update_interval": ((1,), "bc3 updates the target critics after every gradient step"),
-    "tensorboard_log": ((None,), "bc3 writes metrics.csv, episodes.csv and Rerun recordings, not "
-                        "TensorBoard logs (read the run directory, model.run_dir)"),
 }
+
+#: metrics.csv's columns that SB3's `train/` values are, as they are (where the row has them).
+_TRAIN_COLUMNS = {"actor_loss": "train/actor_loss", "alpha": "train/ent_coef",
+                  "alpha_loss": "train/ent_coef_loss"}
 
 #: torch.nn activation classes by name -> bc3's `agent.activation`.
 _ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh", "SiLU": "silu"}
@@ -394,6 +396,8 @@ class _OffPolicyAlgorithm:
             if hasattr(self, name):
                 _require(name, getattr(self, name), supported, reason)
         _require("verbose", self.verbose, (0, 1, 2), "SB3's levels are 0, 1 and 2")
+        if self.tensorboard_log is not None:
+            tensorboard.summary_writer_class()  # ImportError with the fix, before a run is made
 
     def _network_rows(self):
         """(argument, key, value) of the networks, from policy_kwargs and the class's defaults."""
@@ -516,10 +520,11 @@ class _OffPolicyAlgorithm:
         """Trains `total_timesteps` more env steps, as SB3's `learn` (bc3's trainer continues
         its own run: the replay buffer and the optimisers carry over). `reset_num_timesteps`
         restarts the `num_timesteps` counter (and the episode statistics) from 0, as SB3's does;
-        bc3's warm-up is not repeated. `tb_log_name` names TensorBoard runs, which bc3 does not
-        write (tensorboard_log must be None). With verbose >= 1 and `log_interval` not None,
-        SB3's table is printed when learn ends (bc3's trainer runs in Rust: no table every
-        `log_interval` episodes)."""
+        bc3's warm-up is not repeated. With `tensorboard_log`, SB3's TensorBoard scalars are
+        written while it trains (bc3.tensorboard), every `log_interval` episodes, in
+        `<tensorboard_log>/<tb_log_name>_<N>` (`tb_log_name` defaults to the class name, as
+        SB3's). With verbose >= 1 and `log_interval` not None, SB3's table is printed when
+        learn ends (bc3's trainer runs in Rust: no table every `log_interval` episodes)."""
         if callback is not None:
             raise NotImplementedError(
                 "callback: bc3's trainer runs in Rust without the interpreter between steps, so "
@@ -533,11 +538,27 @@ class _OffPolicyAlgorithm:
         if reset_num_timesteps:
             self._timesteps_base = start
         began = time.monotonic()
-        if int(total_timesteps) > 0:
-            agent.learn(start + int(total_timesteps), progress_bar=bool(progress_bar), rerun="off")
+        name = type(self).__name__ if tb_log_name is None else str(tb_log_name)
+        with self._tensorboard_log(name, reset_num_timesteps, log_interval, start):
+            if int(total_timesteps) > 0:
+                agent.learn(start + int(total_timesteps), progress_bar=bool(progress_bar), rerun="off")
         if self.verbose >= 1 and log_interval is not None:
             print(_sb3_table(self._logged_values(time.monotonic() - began, agent.num_timesteps - start)))
         return self
+
+    def _tensorboard_log(self, tb_log_name, reset_num_timesteps, log_interval, start):
+        """The TensorBoard writer of a learn beginning at run step `start` (a context that
+        tails the run files while it trains), or a context doing nothing without
+        tensorboard_log."""
+        if self.tensorboard_log is None:
+            return contextlib.nullcontext()
+        log_dir = tensorboard.run_log_dir(self.tensorboard_log, tb_log_name, reset_num_timesteps)
+        if self.verbose >= 1:
+            print(f"Logging to {log_dir}")
+        return tensorboard.TensorBoardLog(
+            self._agent.run_dir, log_dir, base=self._timesteps_base, start=start,
+            log_interval=log_interval, window=self._stats_window_size,
+            train_values=self._train_reader())
 
     def _logged_values(self, elapsed, steps):
         """SB3's `rollout/`, `time/` and `train/` values after a learn of `steps` env steps."""
@@ -551,27 +572,31 @@ class _OffPolicyAlgorithm:
         rows = _csv_rows(self._agent.run_dir / "episodes.csv")
         episodes = [e for e in rows if int(e["step"]) > self._timesteps_base]
         window = episodes[-self._stats_window_size:]
-        values = {"time/episodes": len(episodes)}
-        if window:
-            values["rollout/ep_rew_mean"] = float(np.mean([float(e["return"]) for e in window]))
-            values["rollout/ep_len_mean"] = float(np.mean([float(e["length"]) for e in window]))
-        return values
+        return {"time/episodes": len(episodes), **tensorboard.rollout_values(window)}
 
     def _train_values(self):
-        """The last logged update's losses (metrics.csv), the critic loss in SB3's definition
-        (summed over the critics; SAC's with SB3's factor 0.5, bc3's mean over them has it)."""
+        """The last logged update's `train/` values (metrics.csv) and the updates done."""
         metrics = _csv_rows(self._agent.run_dir / "metrics.csv")
         if not metrics:
             return {}
-        last, config = metrics[-1], self._agent.config
-        members = int(_config_value(config, "members"))
-        values = {"train/critic_loss": float(last["critic_loss"]) * members * self._critic_loss_scale,
-                  "train/n_updates": self._agent._learner.updates,
-                  "train/learning_rate": float(_config_value(config, "actor_lr"))}
-        names = {"actor_loss": "train/actor_loss", "alpha": "train/ent_coef",
-                 "alpha_loss": "train/ent_coef_loss"}
-        values.update({names[k]: float(last[k]) for k in names if last.get(k)})
-        return values
+        return {**self._train_reader()(metrics[-1]), "train/n_updates": self._agent._learner.updates}
+
+    def _train_reader(self):
+        """A function of a metrics.csv row giving SB3's `train/` values but `n_updates`: the
+        losses as logged, the critic loss in SB3's definition (summed over the critics; SAC's
+        with SB3's factor 0.5, bc3's mean over them has it). It reads the config now, so it
+        can run while `learn` holds the learner."""
+        config = self._agent.config
+        scale = int(_config_value(config, "members")) * self._critic_loss_scale
+        learning_rate = float(_config_value(config, "actor_lr"))
+
+        def train_values(row):
+            values = {"train/critic_loss": float(row["critic_loss"]) * scale,
+                      "train/learning_rate": learning_rate}
+            values.update({name: float(row[k]) for k, name in _TRAIN_COLUMNS.items() if row.get(k)})
+            return values
+
+        return train_values
 
     def predict(self, observation, state=None, episode_start=None, deterministic=False):
         """`(actions, state)` as SB3's: one observation `[obs_dim]` gives `[act_dim]`, a batch
@@ -598,11 +623,14 @@ class _OffPolicyAlgorithm:
         """A model from a file `save` wrote (SB3's `load`): without `env` it predicts; with one
         (an env object or id, with the saved spaces) it can `learn` again, in a new run
         directory under `bc3_out`. `custom_objects` is accepted and unused (nothing in bc3's
-        file is unpickled); other keyword arguments, which SB3 applies as changed
-        hyperparameters, are refused."""
+        file is unpickled); `tensorboard_log` sets where `learn` writes TensorBoard logs; other
+        keyword arguments, which SB3 applies as changed hyperparameters, are refused."""
         model = cls.__new__(cls)
         model._bc3_out = kwargs.pop("bc3_out", "runs")
         model._bc3_threads = _integer("bc3_threads", kwargs.pop("bc3_threads", 0))
+        model.tensorboard_log = kwargs.pop("tensorboard_log", None)
+        if model.tensorboard_log is not None:
+            tensorboard.summary_writer_class()
         if kwargs:
             raise NotImplementedError(f"load({', '.join(kwargs)}=...): bc3 cannot change a saved "
                                       "model's hyperparameters; build a new model instead")
