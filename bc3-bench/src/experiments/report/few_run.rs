@@ -4,13 +4,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use bc3_core::{bootstrap, permutation};
+use bc3_core::bootstrap;
 
 use super::claims::no_other_algorithm;
 use super::grouping::{Role, bc3_label, controlled, return_at, with_role};
 use super::verdict::{
-    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, NEEDS_SEEDS, PERMUTATION_GATE, PERMUTATION_LEVEL, permutation_label,
-    resampling_label,
+    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Improvement, improvement, permutation_label, resampling_label,
 };
 use crate::experiments::results::RunResults;
 
@@ -124,34 +123,12 @@ pub(super) fn few_run_statistics(
             } else {
                 "not controlled"
             };
-            let (nx, ny): (usize, usize) = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
-            let p = bootstrap::stratified_interval(
-                &[x, y],
-                &|g| bootstrap::probability_of_improvement(&g[0], &g[1]),
-                BOOTSTRAP_RESAMPLES,
-                BOOTSTRAP_SEED,
-            );
-            // The rank test of the same statistic gates the interval's verdict (see
-            // PERMUTATION_GATE).
-            let t = permutation::permutation_test(
-                x,
-                y,
-                &bootstrap::probability_of_improvement,
-                0.5,
-                BOOTSTRAP_RESAMPLES,
-                BOOTSTRAP_SEED,
-            );
-            let v = if nx < 2 || ny < 2 {
-                NEEDS_SEEDS
-            } else if !(p.low > 0.5 || p.high < 0.5) {
-                "too short to tell (the 95% interval includes 0.5)"
-            } else if t.p_value.is_nan() || t.p_value >= PERMUTATION_LEVEL {
-                PERMUTATION_GATE
-            } else if p.low > 0.5 {
-                "BC3 better: agrees"
-            } else {
-                "BC3 worse: disagrees"
-            };
+            let Improvement {
+                interval: p,
+                test: t,
+                n: (nx, ny),
+                verdict: v,
+            } = improvement(x, y);
             let _ = writeln!(
                 md,
                 "- P({} > {other}) = {:.2} [{:.2}, {:.2}] (n = {nx} and {ny} seeds; {}; {}; {kind}) → **{v}**",
@@ -208,9 +185,9 @@ pub(super) fn few_run_statistics(
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::experiments::report::fixtures::ablation_run;
     use crate::experiments::report::section::section;
+    use crate::experiments::report::verdict::PERMUTATION_GATE;
 
     #[test]
     fn a_probability_of_improvement_verdict_needs_the_permutation_test_as_well() {

@@ -11,13 +11,11 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use bc3_core::{bootstrap, permutation, stats};
+use bc3_core::{bootstrap, stats};
 
 use super::claims::untrained_return;
 use super::grouping::{Role, controlled, return_at, role};
-use super::verdict::{
-    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, PERMUTATION_GATE, PERMUTATION_LEVEL, permutation_label, resampling_label,
-};
+use super::verdict::{BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, improvement, permutation_label, resampling_label};
 use crate::experiments::plot::{Panel, Series, plot_runs, write_figure};
 use crate::experiments::results::{RunResults, env_order};
 
@@ -126,55 +124,6 @@ fn normalised(pairs: &[TaskPair<'_>], step: u64) -> (Vec<Vec<f64>>, Vec<Vec<f64>
         tasks.push(p.env.clone());
     }
     (x, y, tasks)
-}
-
-/// P(BC3 > SAC) over the tasks at once, with its stratified bootstrap interval and the exact
-/// rank test relabelling runs within each task, and the verdict of "BC3 outperforms".
-pub(super) struct Improvement {
-    /// The bootstrap interval of P(BC3 > SAC).
-    pub(super) interval: bootstrap::Interval,
-    /// The rank test of the same statistic.
-    pub(super) test: permutation::PermutationTest,
-    /// Runs a side, over the tasks.
-    pub(super) n: (usize, usize),
-    /// The verdict on "BC3 outperforms".
-    pub(super) verdict: &'static str,
-}
-
-/// [`Improvement`] of `x` over `y` (`[task][run]`; normalisation does not change it).
-pub(super) fn improvement(x: &[Vec<f64>], y: &[Vec<f64>]) -> Improvement {
-    let interval = bootstrap::stratified_interval(
-        &[x, y],
-        &|g| bootstrap::probability_of_improvement(&g[0], &g[1]),
-        BOOTSTRAP_RESAMPLES,
-        BOOTSTRAP_SEED,
-    );
-    let test = permutation::permutation_test(
-        x,
-        y,
-        &bootstrap::probability_of_improvement,
-        0.5,
-        BOOTSTRAP_RESAMPLES,
-        BOOTSTRAP_SEED,
-    );
-    let n = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
-    let verdict = if n.0 < 2 || n.1 < 2 {
-        "needs >= 2 seeds"
-    } else if !(interval.low > 0.5 || interval.high < 0.5) {
-        "too short to tell (the 95% interval includes 0.5)"
-    } else if test.p_value.is_nan() || test.p_value >= PERMUTATION_LEVEL {
-        PERMUTATION_GATE
-    } else if interval.low > 0.5 {
-        "BC3 better: agrees"
-    } else {
-        "BC3 worse: disagrees"
-    };
-    Improvement {
-        interval,
-        test,
-        n,
-        verdict,
-    }
 }
 
 /// "On par": the difference of mean normalised returns (BC3 - SAC) with its stratified
@@ -410,6 +359,7 @@ pub(super) fn tasks_section(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiments::report::verdict::PERMUTATION_GATE;
 
     /// Three tasks, three seeds a side, BC3 above SAC on every one: the stratified rank test
     /// can reach 2 / 20^3 = 2.5e-4, and does.

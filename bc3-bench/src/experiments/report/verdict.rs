@@ -188,6 +188,56 @@ pub(super) fn resampling_label(r: bootstrap::Resampling) -> String {
     }
 }
 
+/// P(BC3 > X) over a group's tasks at once, with its stratified bootstrap interval, the exact
+/// rank test of the same statistic relabelling runs within each task (which gates the verdict:
+/// [`PERMUTATION_GATE`]), and the verdict of "BC3 outperforms".
+pub(super) struct Improvement {
+    /// The bootstrap interval of P(BC3 > SAC).
+    pub(super) interval: bootstrap::Interval,
+    /// The rank test of the same statistic.
+    pub(super) test: permutation::PermutationTest,
+    /// Runs a side, over the tasks.
+    pub(super) n: (usize, usize),
+    /// The verdict on "BC3 outperforms".
+    pub(super) verdict: &'static str,
+}
+
+/// [`Improvement`] of `x` over `y` (`[task][run]`; normalisation does not change it).
+pub(super) fn improvement(x: &[Vec<f64>], y: &[Vec<f64>]) -> Improvement {
+    let interval = bootstrap::stratified_interval(
+        &[x, y],
+        &|g| bootstrap::probability_of_improvement(&g[0], &g[1]),
+        BOOTSTRAP_RESAMPLES,
+        BOOTSTRAP_SEED,
+    );
+    let test = permutation::permutation_test(
+        x,
+        y,
+        &bootstrap::probability_of_improvement,
+        0.5,
+        BOOTSTRAP_RESAMPLES,
+        BOOTSTRAP_SEED,
+    );
+    let n = (x.iter().map(Vec::len).sum(), y.iter().map(Vec::len).sum());
+    let verdict = if n.0 < 2 || n.1 < 2 {
+        NEEDS_SEEDS
+    } else if !(interval.low > 0.5 || interval.high < 0.5) {
+        "too short to tell (the 95% interval includes 0.5)"
+    } else if test.p_value.is_nan() || test.p_value >= PERMUTATION_LEVEL {
+        PERMUTATION_GATE
+    } else if interval.low > 0.5 {
+        "BC3 better: agrees"
+    } else {
+        "BC3 worse: disagrees"
+    };
+    Improvement {
+        interval,
+        test,
+        n,
+        verdict,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
