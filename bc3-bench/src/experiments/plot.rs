@@ -52,6 +52,17 @@ const COLOURS: [RGBColor; 10] = [
 /// Fonts plotters' ab_glyph renderer can use: `$BC3_PLOT_FONT`, common system fonts, or the one
 /// `scripts/bootstrap.sh` fetches into `.deps/fonts`.
 pub(crate) fn register_font() -> Result<()> {
+    // Once per process: plotters keeps the font for the process's lifetime, and each
+    // registration would leak another copy of it.
+    static REGISTERED: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
+    REGISTERED
+        .get_or_init(|| find_and_register_font().map_err(|e| e.to_string()))
+        .clone()
+        .map_err(|e| anyhow!(e))
+}
+
+/// [`register_font`]'s search: the first TrueType font found among the candidates.
+fn find_and_register_font() -> Result<()> {
     let mut candidates: Vec<PathBuf> = std::env::var_os("BC3_PLOT_FONT")
         .map(PathBuf::from)
         .into_iter()
@@ -241,6 +252,7 @@ pub(crate) fn write_figure(
     y_desc: &str,
     share_y: bool,
 ) -> Result<()> {
+    register_font()?;
     let cols = panels.len().clamp(1, 3) as u32;
     let rows = panels.len().div_ceil(3).max(1) as u32;
     let size = ((520 * cols).max(800), 400 * rows + 40);

@@ -14,8 +14,10 @@ use anyhow::Result;
 use bc3_core::{bootstrap, stats};
 
 use super::claims::untrained_return;
-use super::grouping::{Role, controlled, return_at, role};
-use super::verdict::{BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, improvement, permutation_label, resampling_label};
+use super::grouping::{Role, at_step, common_bias_steps, controlled, return_at, role};
+use super::verdict::{
+    BOOTSTRAP_ONLY, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, fmt_values, improvement, permutation_label, resampling_label,
+};
 use crate::experiments::plot::{Panel, Series, plot_runs, write_figure};
 use crate::experiments::results::{RunResults, env_order};
 
@@ -146,6 +148,114 @@ pub(super) fn on_par(x: &[Vec<f64>], y: &[Vec<f64>]) -> (bootstrap::Interval, &'
         "too short to tell (the interval reaches beyond the margin)"
     };
     (i, v)
+}
+
+/// Each task's pair biases (mean of all critics, plain return) at the pair's last common bias
+/// step after the first update: `(task, step, bc3's per seed, SAC's per seed)`.
+fn task_biases(pairs: &[TaskPair<'_>]) -> Vec<(String, u64, Vec<f64>, Vec<f64>)> {
+    pairs
+        .iter()
+        .filter(|p| !p.bc3.is_empty() && !p.sac.1.is_empty())
+        .filter_map(|p| {
+            let all: Vec<&RunResults> = p.bc3.iter().chain(&p.sac.1).copied().collect();
+            let step = *common_bias_steps(&all).last()?;
+            let bias = |rs: &[&RunResults]| at_step(rs, step, |r, b| r.mean_bias(b, false));
+            Some((p.env.clone(), step, bias(&p.bc3), bias(&p.sac.1)))
+        })
+        .collect()
+}
+
+/// Welch's 95% half-width of `(1/T) sum_t (mean(a_t) - mean(b_t))`, the tasks' mean difference
+/// (Welch-Satterthwaite degrees of freedom over every group); `None` without 2 values a group.
+fn welch_over_tasks(tasks: &[(Vec<f64>, Vec<f64>)]) -> Option<f64> {
+    let w = 1.0 / tasks.len() as f64;
+    let mut terms = Vec::new();
+    for (a, b) in tasks {
+        for g in [a, b] {
+            if g.len() < 2 {
+                return None;
+            }
+            terms.push((w * w * stats::sample_var(g) / g.len() as f64, g.len() as f64 - 1.0));
+        }
+    }
+    let var: f64 = terms.iter().map(|(v, _)| v).sum();
+    let df = var * var / terms.iter().map(|(v, n)| v * v / n).sum::<f64>();
+    (var > 0.0).then(|| stats::t975(df) * var.sqrt())
+}
+
+/// A difference over tasks judged by its stratified bootstrap interval and Welch's t interval
+/// around the same estimate: agrees only where both lie above 0, disagrees where both lie below.
+fn both_intervals(boot: &bootstrap::Interval, half: Option<f64>) -> (String, &'static str) {
+    let Some(h) = half else {
+        return ("no interval (fewer than 2 seeds in a group)".into(), "needs >= 2 seeds");
+    };
+    let (lo, hi) = (boot.estimate - h, boot.estimate + h);
+    let text = format!(
+        "{} ({}), Welch's t [{lo:+.1}, {hi:+.1}]",
+        fmt_signed(boot),
+        resampling_label(boot.resampling)
+    );
+    let v = if boot.low > 0.0 && lo > 0.0 {
+        "agrees"
+    } else if boot.high < 0.0 && hi < 0.0 {
+        "disagrees"
+    } else if boot.low > 0.0 || boot.high < 0.0 {
+        BOOTSTRAP_ONLY
+    } else {
+        "too short to tell (the 95% interval includes 0)"
+    };
+    (text, v)
+}
+
+fn fmt_signed(i: &bootstrap::Interval) -> String {
+    format!("{:+.1} [{:+.1}, {:+.1}]", i.estimate, i.low, i.high)
+}
+
+/// Figure 1's bias claims for the pair over a set's tasks: a table of each task's biases, and
+/// "BC3 is closer to the true value" (the tasks' mean of |bias(SAC)| - |bias(BC3)|) and Theorem
+/// 3.2's "bias(BC3) >= bias(SAC)" (the tasks' mean of the signed difference).
+fn bias_across_tasks(md: &mut String, pairs: &[TaskPair<'_>]) {
+    let tasks = task_biases(pairs);
+    if tasks.is_empty() {
+        md.push_str("- Bias across the set's tasks: no task with bias rows of both sides yet.\n\n");
+        return;
+    }
+    md.push_str(
+        "Bias across the set's tasks (mean of all critics, plain return, at each task's last common bias \
+         step after the first update; intervals stratified over tasks):\n\n\
+         | task | step | bc3 bias | SAC bias |\n|---|---|---|---|\n",
+    );
+    for (env, step, b, s) in &tasks {
+        let _ = writeln!(md, "| {env} | {step} | {} | {} |", fmt_values(b, 1), fmt_values(s, 1));
+    }
+    md.push('\n');
+    let bc3: Vec<Vec<f64>> = tasks.iter().map(|t| t.2.clone()).collect();
+    let sac: Vec<Vec<f64>> = tasks.iter().map(|t| t.3.clone()).collect();
+    let per_task = |g: &[Vec<Vec<f64>>], f: &dyn Fn(f64, f64) -> f64| {
+        let n = g[0].len() as f64;
+        g[0].iter()
+            .zip(&g[1])
+            .map(|(b, s)| f(stats::mean(b), stats::mean(s)))
+            .sum::<f64>()
+            / n
+    };
+    let interval = |f: &dyn Fn(f64, f64) -> f64| {
+        bootstrap::stratified_interval(&[&bc3, &sac], &|g| per_task(g, f), BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED)
+    };
+    let half = welch_over_tasks(&tasks.iter().map(|t| (t.2.clone(), t.3.clone())).collect::<Vec<_>>());
+    let names: Vec<&str> = tasks.iter().map(|t| t.0.as_str()).collect();
+    let (closer, v) = both_intervals(&interval(&|b, s| s.abs() - b.abs()), half);
+    let _ = writeln!(
+        md,
+        "- \"BC3 is closer to the true value than SAC\" over {} (mean over tasks of |bias(SAC)| - |bias(bc3)|): {closer} → **{v}**",
+        names.join(", ")
+    );
+    let (signed, v) = both_intervals(&interval(&|b, s| b - s), half);
+    let _ = writeln!(
+        md,
+        "- Theorem 3.2, \"bias(bc3) >= bias(SAC)\" over {} (mean over tasks of the signed difference): {signed} → **{v}**\n",
+        names.join(", ")
+    );
 }
 
 /// `IQM [interval] / mean [interval]` of normalised scores.
@@ -307,6 +417,7 @@ pub(super) fn tasks_section(
             }
         }
         md.push('\n');
+        bias_across_tasks(md, tasks);
         if curves.iter().any(|c| !c.is_empty()) {
             let stem = fig_dir.join(format!("tasks-{}", set.split('-').next().unwrap_or(set)));
             let series = |label: &str, colour: usize, points: &[(f64, f64, f64, f64)]| Series {
@@ -445,5 +556,43 @@ mod tests {
         assert!(md.contains("**BC3 better: agrees**"), "{md}");
         assert!(dir.path().join("tasks-high.png").is_file());
         assert!(dir.path().join("tasks-pair.png").is_file());
+        assert!(md.contains("no task with bias rows of both sides yet"), "{md}");
+    }
+
+    /// The pair's biases over three tasks: BC3 near 0, SAC at -20, three seeds each. BC3 is
+    /// closer on every task and above SAC (Theorem 3.2), by both intervals.
+    #[test]
+    fn bias_claims_are_judged_over_the_tasks_of_a_set() {
+        use crate::experiments::report::fixtures::{BC3, SAC_T1, run};
+        let cell = |algo: &str, agent: &str, env: &str, seed: u64, bias: f64| {
+            let mut r = run(algo, seed, agent, &[(BUDGET, Some(190_000), bias + 10.0, bias)]);
+            r.env = env.into();
+            r.trainer
+                .insert("total_steps".into(), toml::Value::Integer(BUDGET as i64));
+            r.eval = vec![(10_000, 0.0), (BUDGET, 1.0)];
+            r
+        };
+        let mut runs = Vec::new();
+        for env in HIGH_DIM {
+            for s in 0..3 {
+                let x = s as f64 - 1.0;
+                runs.push(cell("bc3", BC3, env, s, 0.5 * x));
+                runs.push(cell("sac-table1", SAC_T1, env, s, -20.0 + x));
+            }
+        }
+        let refs: Vec<&RunResults> = runs.iter().collect();
+        let pairs = task_pairs(&refs, &HIGH_DIM);
+        let mut md = String::new();
+        bias_across_tasks(&mut md, &pairs);
+        let line = |needle: &str| md.lines().find(|l| l.contains(needle)).unwrap_or_default().to_owned();
+        assert!(
+            line("closer to the true value").starts_with("- \"BC3 is closer"),
+            "{md}"
+        );
+        assert!(line("closer to the true value").contains("+20.0 ["), "{md}");
+        assert!(line("closer to the true value").ends_with("**agrees**"), "{md}");
+        assert!(line("Theorem 3.2").ends_with("**agrees**"), "{md}");
+        // Welch over the 6 groups: var = (1/9) * 3 * (0.25/3 + 1/3), df from the groups.
+        assert_eq!(welch_over_tasks(&[(vec![1.0], vec![1.0, 2.0])]), None);
     }
 }
