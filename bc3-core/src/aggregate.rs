@@ -143,6 +143,18 @@ impl AggregateRule {
         }
     }
 
+    /// Whether the rule's values depend on its inputs alone (never on `AggregateCtx`'s stream),
+    /// so that one call over many independent problems' columns gives each problem what its
+    /// own call would. False for REDQ's subsets and for registered rules, which may draw.
+    pub fn is_deterministic(&self) -> bool {
+        match self {
+            Self::Min | Self::Mean | Self::Max | Self::First => true,
+            Self::TrimmedMean { .. } | Self::MeanMinusStd { .. } => true,
+            Self::Lerp(a, b, _) => a.is_deterministic() && b.is_deterministic(),
+            Self::SubsetMin { .. } | Self::Registered { .. } => false,
+        }
+    }
+
     /// A registered rule built by its factory from its parameters; `Err` names the rule and
     /// what is wrong (not registered in this binary, bad parameters).
     fn registered(&self) -> Result<Box<dyn Aggregate>, String> {
@@ -403,6 +415,49 @@ mod tests {
         assert_eq!(eval("redq(4)", Q), vec![1.0, 0.0, -4.0]);
         let one = eval("redq(1)", Q);
         assert!(Q.iter().any(|row| approx(row, &one)), "{one:?} is not one member's row");
+    }
+
+    #[test]
+    fn deterministic_rules_ignore_the_context_and_the_others_say_so() {
+        let device = Device::flex();
+        let q = Tensor::<2>::from_floats(Q, &device);
+        let run = |rule: &AggregateRule, seed: u64| {
+            (0..8)
+                .map(|_| {
+                    rule.aggregate(q.clone(), &mut AggregateCtx::new(seed))
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .unwrap()
+                })
+                .collect::<Vec<_>>()
+        };
+        for s in [
+            "min",
+            "mean",
+            "max",
+            "first",
+            "trimmed-mean(1,1)",
+            "mean-std(0.5)",
+            "lerp(min,mean,0.25)",
+        ] {
+            let rule: AggregateRule = s.parse().unwrap();
+            assert!(rule.is_deterministic(), "{s}");
+            assert_eq!(run(&rule, 1), run(&rule, 2), "{s} reads the context");
+        }
+        for s in ["redq(2)", "lerp(min,redq(2),0.5)"] {
+            let rule: AggregateRule = s.parse().unwrap();
+            assert!(!rule.is_deterministic(), "{s}");
+            assert_ne!(
+                (1..40).map(|seed| run(&rule, seed)).collect::<Vec<_>>(),
+                vec![run(&rule, 1); 39],
+                "{s} draws from the context"
+            );
+        }
+        let registered = AggregateRule::Registered {
+            name: "user-rule".into(),
+            params: vec![],
+        };
+        assert!(!registered.is_deterministic(), "a user's rule may draw");
     }
 
     #[test]

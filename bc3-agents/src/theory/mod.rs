@@ -12,6 +12,6 @@ pub mod tabular;
 pub mod verdict;
 
 pub use mdp::{FiniteMdp, Successor};
-pub use suite::{Cell, SuiteConfig, Verdicts, run_suite, verdicts};
-pub use tabular::{Curves, Draws, Estimator, Init, Protocol, Snapshot, StepSize, TheoryError};
+pub use suite::{Case, Cell, Drift, SuiteConfig, Verdicts, run_suite, verdicts};
+pub use tabular::{Curves, Draws, Estimator, Init, Protocol, Snapshot, StepSize, TheoryError, World};
 pub use verdict::{Comparison, Convergence, Outcome};

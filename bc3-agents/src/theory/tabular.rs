@@ -188,6 +188,23 @@ impl Curves {
     }
 }
 
+/// A finite MDP with its exact action values: what one seed learns on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct World {
+    /// The MDP.
+    pub mdp: FiniteMdp,
+    /// Q* by value iteration to 1e-12, `[S * W]` (W = `mdp.max_actions()`).
+    pub q_star: Vec<f64>,
+}
+
+impl World {
+    /// The MDP with its Q*.
+    pub fn new(mdp: FiniteMdp) -> Self {
+        let q_star = mdp.q_star(1e-12);
+        Self { mdp, q_star }
+    }
+}
+
 /// Why a tabular run cannot start.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TheoryError {
@@ -196,11 +213,12 @@ pub enum TheoryError {
     Invalid(String),
 }
 
-/// Runs `estimator` under `protocol` on `mdp` for every seed in `seeds`, in chunks of
-/// `chunk` seeds on the rayon pool, aggregating on `device`.
+/// Runs `estimator` under `protocol` for every seed in `seeds`, in chunks of `chunk` seeds on
+/// the rayon pool, aggregating on `device`. Seed `seeds[i]` learns on `worlds[i]`, or every
+/// seed on `worlds[0]` where one world is given; the worlds must share their state count and
+/// table width (one tensor holds a chunk's tables).
 pub fn run(
-    mdp: &FiniteMdp,
-    q_star: &[f64],
+    worlds: &[World],
     estimator: &Estimator,
     protocol: &Protocol,
     seeds: &[u64],
@@ -223,15 +241,38 @@ pub fn run(
             protocol.name
         )));
     }
-    if mdp.states() > usize::from(u16::MAX) || q_star.len() != mdp.states() * mdp.max_actions() {
-        return Err(TheoryError::Invalid(format!("{}: tables do not fit", mdp.name)));
+    let Some(first) = worlds.first() else {
+        return Err(TheoryError::Invalid("no MDP to learn on".into()));
+    };
+    if worlds.len() != 1 && worlds.len() != seeds.len() {
+        return Err(TheoryError::Invalid(format!(
+            "{} MDPs for {} seeds: give one MDP for all seeds or one per seed",
+            worlds.len(),
+            seeds.len()
+        )));
+    }
+    let (states, width) = (first.mdp.states(), first.mdp.max_actions());
+    for w in worlds {
+        if w.mdp.states() != states || w.mdp.max_actions() != width {
+            return Err(TheoryError::Invalid(format!(
+                "{}: {} states x {} actions, where the first MDP has {states} x {width}",
+                w.mdp.name,
+                w.mdp.states(),
+                w.mdp.max_actions()
+            )));
+        }
+        if w.mdp.states() > usize::from(u16::MAX) || w.q_star.len() != states * width {
+            return Err(TheoryError::Invalid(format!("{}: tables do not fit", w.mdp.name)));
+        }
     }
     let steps: Vec<usize> = std::iter::once(0)
         .chain((1..=protocol.snapshots).map(|t| t * protocol.steps / protocol.snapshots))
         .collect();
-    let parts: Vec<Vec<Vec<Snapshot>>> = seeds
+    let world_of = |i: usize| if worlds.len() == 1 { &worlds[0] } else { &worlds[i] };
+    let indexed: Vec<(u64, &World)> = seeds.iter().enumerate().map(|(i, &s)| (s, world_of(i))).collect();
+    let parts: Vec<Vec<Vec<Snapshot>>> = indexed
         .par_chunks(chunk.max(1))
-        .map(|part| Chunk::new(mdp, q_star, estimator, protocol, part).run(&steps, device))
+        .map(|part| Chunk::new(estimator, protocol, part).run(&steps, device))
         .collect();
     let snapshots = (0..steps.len())
         .map(|t| parts.iter().flat_map(|p| p[t].iter().copied()).collect())
@@ -244,10 +285,13 @@ const TERMINAL: u16 = u16::MAX;
 
 /// A chunk of seeds learning side by side, so that each aggregation is one tensor call.
 struct Chunk<'a> {
-    mdp: &'a FiniteMdp,
-    q_star: &'a [f64],
     estimator: &'a Estimator,
     protocol: &'a Protocol,
+    /// Per seed, the MDP it learns on (all of one shape: `states` x `width`).
+    worlds: Vec<&'a World>,
+    /// States S and table width W of every world.
+    states: usize,
+    width: usize,
     /// `[seeds, K, S * W]`.
     tables: Vec<f64>,
     /// Updates so far of each entry, same layout.
@@ -261,7 +305,11 @@ struct Chunk<'a> {
     buffers: Vec<Vec<Stored>>,
     /// `alpha(n)` for every update count a run can reach (the powers are the costly part).
     alphas: Vec<f64>,
-    ctx: AggregateCtx,
+    /// Per seed, the aggregation rules' own stream (a randomised rule, such as REDQ's subset
+    /// min, draws from its seed's context alone, so results do not depend on the chunking).
+    ctxs: Vec<AggregateCtx>,
+    /// Whether both rules are deterministic, so that one call can serve every seed's rows.
+    batched: bool,
 }
 
 /// A stored transition: `(s, a, r, s' or TERMINAL)`.
@@ -274,23 +322,19 @@ struct Stored {
 }
 
 impl<'a> Chunk<'a> {
-    fn new(
-        mdp: &'a FiniteMdp,
-        q_star: &'a [f64],
-        estimator: &'a Estimator,
-        protocol: &'a Protocol,
-        seeds: &[u64],
-    ) -> Self {
-        let (k, sw) = (estimator.members, q_star.len());
+    fn new(estimator: &'a Estimator, protocol: &'a Protocol, seeds: &[(u64, &'a World)]) -> Self {
+        let first = seeds.first().map(|p| p.1);
+        let (states, width) = first.map_or((0, 0), |w| (w.mdp.states(), w.mdp.max_actions()));
+        let (k, sw) = (estimator.members, states * width);
         let mut tables = Vec::with_capacity(seeds.len() * k * sw);
         let mut rngs = Vec::with_capacity(seeds.len());
         let mut state = Vec::with_capacity(seeds.len());
-        for &seed in seeds {
+        for &(seed, world) in seeds {
             // The initial tables from their own stream, so that every estimator with K members
             // starts member k from the same table at the same seed.
             let mut init = seeding::rng(seed, Stream::Theory, 0);
             for _ in 0..k {
-                for &q in q_star {
+                for &q in &world.q_star {
                     tables.push(
                         q + match protocol.init {
                             Init::NearOptimal { std } => Normal::new(0.0, std).expect("a finite std").sample(&mut init),
@@ -300,16 +344,17 @@ impl<'a> Chunk<'a> {
                 }
             }
             let mut rng = seeding::rng(seed, Stream::Theory, 1);
-            state.push(mdp.reset(&mut rng));
+            state.push(world.mdp.reset(&mut rng));
             rngs.push(rng);
         }
         let n = seeds.len();
         let cap = protocol.steps;
         Self {
-            mdp,
-            q_star,
             estimator,
             protocol,
+            worlds: seeds.iter().map(|p| p.1).collect(),
+            states,
+            width,
             counts: vec![0; tables.len()],
             tables,
             rngs,
@@ -317,7 +362,13 @@ impl<'a> Chunk<'a> {
             episode_len: vec![0; n],
             buffers: (0..n).map(|_| Vec::with_capacity(cap)).collect(),
             alphas: (0..=cap as u32).map(|c| protocol.step_size.at(c)).collect(),
-            ctx: AggregateCtx::new(seeds.first().copied().unwrap_or(0)),
+            ctxs: seeds
+                .iter()
+                .map(|&(seed, _)| AggregateCtx {
+                    rng: seeding::rng(seed, Stream::Theory, 2),
+                })
+                .collect(),
+            batched: estimator.actor_rule.is_deterministic() && estimator.target_rule.is_deterministic(),
         }
     }
 
@@ -339,18 +390,49 @@ impl<'a> Chunk<'a> {
     }
 
     /// Both rules at every action of the given states: `(actor, target)` values, each
-    /// `[rows, W]` flattened, where row r is seed `seed_of(r)` at state `states[r]`.
+    /// `[rows, W]` flattened, where row r is seed `seed_of(r)` at state `states[r]`. Rows of
+    /// one seed are contiguous. Deterministic rules reduce every row in one call; any other
+    /// rule is called once per seed, on that seed's rows with that seed's context.
     fn aggregated(
         &mut self,
         states: &[usize],
         seed_of: &dyn Fn(usize) -> usize,
         device: &Device,
     ) -> (Vec<f32>, Vec<f32>) {
-        let (k, w, sw) = (self.estimator.members, self.mdp.max_actions(), self.q_star.len());
+        if self.batched {
+            return self.reduce(states, 0, seed_of, 0, device);
+        }
+        let (mut actor, mut target) = (Vec::new(), Vec::new());
+        let mut start = 0;
+        while start < states.len() {
+            let seed = seed_of(start);
+            let mut end = start + 1;
+            while end < states.len() && seed_of(end) == seed {
+                end += 1;
+            }
+            let (a, t) = self.reduce(&states[start..end], start, seed_of, seed, device);
+            actor.extend(a);
+            target.extend(t);
+            start = end;
+        }
+        (actor, target)
+    }
+
+    /// [`Chunk::aggregated`] on the rows `offset..offset + states.len()`, with seed `ctx`'s
+    /// aggregation context.
+    fn reduce(
+        &mut self,
+        states: &[usize],
+        offset: usize,
+        seed_of: &dyn Fn(usize) -> usize,
+        ctx: usize,
+        device: &Device,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (k, w, sw) = (self.estimator.members, self.width, self.states * self.width);
         let m = states.len() * w;
         let mut values = vec![0f32; k * m];
         for (r, &s) in states.iter().enumerate() {
-            let seed = seed_of(r);
+            let seed = seed_of(offset + r);
             for j in 0..k {
                 let table = &self.tables[(seed * k + j) * sw..][..sw];
                 for a in 0..w {
@@ -360,19 +442,21 @@ impl<'a> Chunk<'a> {
         }
         let q = Tensor::<2>::from_data(TensorData::new(values, [k, m]), device);
         let read = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().expect("f32 aggregates");
-        let actor = read(self.estimator.actor_rule.aggregate(q.clone(), &mut self.ctx));
+        let ctx = &mut self.ctxs[ctx];
+        let actor = read(self.estimator.actor_rule.aggregate(q.clone(), ctx));
         let target = if self.estimator.target_rule == self.estimator.actor_rule {
             actor.clone()
         } else {
-            read(self.estimator.target_rule.aggregate(q, &mut self.ctx))
+            read(self.estimator.target_rule.aggregate(q, ctx))
         };
         (actor, target)
     }
 
-    /// The greedy action of row `r` (at `state`) under `actor` values, over valid actions.
-    fn greedy(&self, actor: &[f32], r: usize, state: usize) -> usize {
-        let w = self.mdp.max_actions();
-        let row = &actor[r * w..][..self.mdp.actions[state]];
+    /// The greedy action of row `r` (seed `seed`, at `state`) under `actor` values, over the
+    /// seed's valid actions.
+    fn greedy(&self, actor: &[f32], r: usize, seed: usize, state: usize) -> usize {
+        let w = self.width;
+        let row = &actor[r * w..][..self.worlds[seed].mdp.actions[state]];
         // First maximum: ties go to the lowest action, deterministically.
         let mut best = 0;
         for (a, &v) in row.iter().enumerate() {
@@ -389,19 +473,20 @@ impl<'a> Chunk<'a> {
         let greedy: Vec<usize> = if self.protocol.epsilon < 1.0 {
             let states = self.state.clone();
             let (actor, _) = self.aggregated(&states, &|r| r, device);
-            (0..n).map(|i| self.greedy(&actor, i, states[i])).collect()
+            (0..n).map(|i| self.greedy(&actor, i, i, states[i])).collect()
         } else {
             vec![0; n]
         };
         for (i, &greedy) in greedy.iter().enumerate() {
+            let mdp = &self.worlds[i].mdp;
             let rng = &mut self.rngs[i];
             let s = self.state[i];
             let a = if rng.random::<f64>() < self.protocol.epsilon {
-                rng.random_range(0..self.mdp.actions[s])
+                rng.random_range(0..mdp.actions[s])
             } else {
                 greedy
             };
-            let (r, next) = self.mdp.step(s, a, rng);
+            let (r, next) = mdp.step(s, a, rng);
             self.buffers[i].push(Stored {
                 reward: r,
                 state: s as u16,
@@ -409,11 +494,11 @@ impl<'a> Chunk<'a> {
                 next: next.map_or(TERMINAL, |x| x as u16),
             });
             self.episode_len[i] += 1;
-            let truncated = self.mdp.horizon > 0 && self.episode_len[i] >= self.mdp.horizon;
+            let truncated = mdp.horizon > 0 && self.episode_len[i] >= mdp.horizon;
             match next {
                 Some(x) if !truncated => self.state[i] = x,
                 _ => {
-                    self.state[i] = self.mdp.reset(rng);
+                    self.state[i] = mdp.reset(rng);
                     self.episode_len[i] = 0;
                 }
             }
@@ -426,8 +511,8 @@ impl<'a> Chunk<'a> {
         let (n, k, w, sw) = (
             self.seeds(),
             self.estimator.members,
-            self.mdp.max_actions(),
-            self.q_star.len(),
+            self.width,
+            self.states * self.width,
         );
         let draws = match self.estimator.draws {
             Draws::Shared => 1,
@@ -447,15 +532,15 @@ impl<'a> Chunk<'a> {
             .map(|&x| if x == TERMINAL { 0 } else { usize::from(x) })
             .collect();
         let (actor, target) = self.aggregated(&states, &|r| r / draws, device);
-        let gamma = self.mdp.gamma;
         let mut targets = Vec::with_capacity(picks.len());
         for (row, t) in picks.iter().enumerate() {
             let r = t.reward;
             let y = if next[row] == TERMINAL {
                 r
             } else {
-                let a_star = self.greedy(&actor, row, states[row]);
-                r + gamma * f64::from(target[row * w + a_star])
+                let seed = row / draws;
+                let a_star = self.greedy(&actor, row, seed, states[row]);
+                r + self.worlds[seed].mdp.gamma * f64::from(target[row * w + a_star])
             };
             targets.push(y);
         }
@@ -480,30 +565,31 @@ impl<'a> Chunk<'a> {
         let (n, k, w, sw) = (
             self.seeds(),
             self.estimator.members,
-            self.mdp.max_actions(),
-            self.q_star.len(),
+            self.width,
+            self.states * self.width,
         );
-        let s_count = self.mdp.states();
+        let s_count = self.states;
         let states: Vec<usize> = (0..n * s_count).map(|r| r % s_count).collect();
         let (actor, target) = self.aggregated(&states, &|r| r / s_count, device);
-        let v_star = self.mdp.v_star(self.q_star);
         (0..n)
             .map(|i| {
+                let world = self.worlds[i];
+                let v_star = world.mdp.v_star(&world.q_star);
                 let (mut bias, mut bias_v) = (0.0, 0.0);
                 for (s, v) in v_star.iter().enumerate() {
                     let row = i * s_count + s;
-                    let a = self.greedy(&actor, row, s);
+                    let a = self.greedy(&actor, row, i, s);
                     let t = f64::from(target[row * w + a]);
-                    bias += t - self.q_star[s * w + a];
+                    bias += t - world.q_star[s * w + a];
                     bias_v += t - v;
                 }
                 let (mut max_error, mut std_sum, mut pairs) = (0.0f64, 0.0, 0usize);
                 for s in 0..s_count {
-                    for a in 0..self.mdp.actions[s] {
+                    for a in 0..world.mdp.actions[s] {
                         let e = s * w + a;
                         let member = |j: usize| self.tables[(i * k + j) * sw + e];
                         for j in 0..k {
-                            max_error = max_error.max((member(j) - self.q_star[e]).abs());
+                            max_error = max_error.max((member(j) - world.q_star[e]).abs());
                         }
                         if k > 1 {
                             let values: Vec<f64> = (0..k).map(member).collect();
@@ -545,7 +631,7 @@ mod tests {
             &[vec![0.5, 1.0], vec![0.0, 0.2]],
             0.5,
         );
-        let q_star = mdp.q_star(1e-12);
+        let world = [World::new(mdp)];
         let protocol = Protocol {
             name: "convergence".into(),
             init: Init::Far { range: 5.0 },
@@ -554,7 +640,7 @@ mod tests {
             steps: 4000,
             snapshots: 4,
         };
-        let curves = run(&mdp, &q_star, &Estimator::ddpg(), &protocol, &seeds(8), 3, &device()).expect("runs");
+        let curves = run(&world, &Estimator::ddpg(), &protocol, &seeds(8), 3, &device()).expect("runs");
         let start = curves.metric(0, |s| s.max_error);
         let end = curves.metric(4, |s| s.max_error);
         assert!(start.iter().all(|&e| e > 0.5), "{start:?}");
@@ -576,25 +662,76 @@ mod tests {
         }
     }
 
+    /// Seed i's own random 5-state, 3-action MDP (MDP seed `100 + i`).
+    fn own_worlds(n: u64) -> Vec<World> {
+        (0..n)
+            .map(|i| World::new(FiniteMdp::random(5, 3, 2, 1.0, 0.9, 20, 100 + i)))
+            .collect()
+    }
+
     #[test]
     fn results_do_not_depend_on_the_chunk_size() {
-        let mdp = FiniteMdp::random(5, 3, 2, 1.0, 0.9, 20, 1);
-        let q_star = mdp.q_star(1e-12);
+        let worlds = own_worlds(9);
         let protocol = bias_protocol(0.2, 200, 2);
-        let est = Estimator::bc3(3);
-        let a = run(&mdp, &q_star, &est, &protocol, &seeds(6), 6, &device()).expect("runs");
-        let b = run(&mdp, &q_star, &est, &protocol, &seeds(6), 1, &device()).expect("runs");
-        assert_eq!(a, b);
+        for est in [
+            Estimator::bc3(3),
+            // A randomised rule draws from its seed's own context.
+            Estimator::new("redq", 3, Draws::Own, AggregateRule::SubsetMin { m: 2 }),
+        ] {
+            let runs: Vec<Curves> = [1, 7, 125]
+                .into_iter()
+                .map(|chunk| run(&worlds, &est, &protocol, &seeds(9), chunk, &device()).expect("runs"))
+                .collect();
+            assert_eq!(runs[0], runs[1], "{}: chunk 1 against 7", est.name);
+            assert_eq!(runs[0], runs[2], "{}: chunk 1 against 125", est.name);
+        }
+    }
+
+    #[test]
+    fn each_seed_learns_on_its_own_mdp() {
+        let worlds = own_worlds(3);
+        assert_ne!(worlds[0].q_star, worlds[1].q_star, "different MDPs");
+        let protocol = bias_protocol(0.2, 100, 1);
+        let est = Estimator::bc3(2);
+        let all = run(&worlds, &est, &protocol, &[5, 6, 7], 3, &device()).expect("runs");
+        for (i, world) in worlds.iter().enumerate() {
+            let alone = run(
+                std::slice::from_ref(world),
+                &est,
+                &protocol,
+                &[5 + i as u64],
+                1,
+                &device(),
+            )
+            .expect("runs");
+            assert_eq!(all.snapshots[1][i], alone.snapshots[1][0], "seed {i} on its own MDP");
+        }
+        let shared = run(&worlds[..1], &est, &protocol, &[5, 6, 7], 3, &device()).expect("runs");
+        assert_eq!(shared.snapshots[1][0], all.snapshots[1][0]);
+        assert_ne!(
+            shared.snapshots[1][1], all.snapshots[1][1],
+            "seed 6 learns on MDP 1, not 0"
+        );
+        let e = run(&worlds[..2], &est, &protocol, &[5, 6, 7], 3, &device()).unwrap_err();
+        assert!(e.to_string().contains("2 MDPs for 3 seeds"), "{e}");
+        let other = [
+            World::new(FiniteMdp::random(6, 3, 2, 1.0, 0.9, 20, 0)),
+            worlds[1].clone(),
+        ];
+        let e = run(&other, &est, &protocol, &[5, 6], 2, &device()).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("5 states x 3 actions, where the first MDP has 6 x 3"),
+            "{e}"
+        );
     }
 
     #[test]
     fn shared_draws_collapse_the_members_and_own_draws_do_not() {
-        let mdp = FiniteMdp::random(5, 2, 2, 1.0, 0.9, 20, 2);
-        let q_star = mdp.q_star(1e-12);
+        let world = [World::new(FiniteMdp::random(5, 2, 2, 1.0, 0.9, 20, 2))];
         let protocol = bias_protocol(1.0, 1500, 1);
         let shared = run(
-            &mdp,
-            &q_star,
+            &world,
             &Estimator::bc3_random_init(5),
             &protocol,
             &seeds(4),
@@ -602,7 +739,7 @@ mod tests {
             &device(),
         )
         .expect("runs");
-        let own = run(&mdp, &q_star, &Estimator::bc3(5), &protocol, &seeds(4), 4, &device()).expect("runs");
+        let own = run(&world, &Estimator::bc3(5), &protocol, &seeds(4), 4, &device()).expect("runs");
         let start = bc3_core::stats::mean(&shared.metric(0, |s| s.member_std));
         let shared_end = bc3_core::stats::mean(&shared.metric(1, |s| s.member_std));
         let own_end = bc3_core::stats::mean(&own.metric(1, |s| s.member_std));
@@ -612,11 +749,19 @@ mod tests {
         assert!(own_end > 0.1 * start, "own draws keep the members apart: {own_end}");
     }
 
-    /// Member tables at (state 1, action 0) set to 3, 6 and 9 by hand, one stored transition
-    /// `(0, 0, r = 1, 1)`, one update at step 1: every member's new (0, 0) entry.
+    /// State 0 (one action) leads to state 1, whose three actions terminate. Member tables at
+    /// state 1 set by hand to `[10, 6, 0]`, `[0, 6, 10]` and `[8, 7, 0]`: the members' own
+    /// argmaxes are actions 0, 2 and 0, the mean `[6, 6.33, 3.33]`'s argmax is action 1, and the
+    /// mean of the members' maxima is 9.33. One stored transition `(0, 0, r = 1, 1)`, one update
+    /// at step size 1: every member's new (0, 0) entry, the target itself.
     fn one_update(rule: AggregateRule) -> Vec<f64> {
-        let mdp = FiniteMdp::deterministic("two", &[vec![Some(1)], vec![None]], &[vec![0.0], vec![0.0]], 1.0);
-        let q_star = mdp.q_star(1e-12);
+        let mdp = FiniteMdp::deterministic(
+            "fork",
+            &[vec![Some(1)], vec![None, None, None]],
+            &[vec![0.0], vec![0.0, 0.0, 0.0]],
+            1.0,
+        );
+        let world = World::new(mdp);
         let est = Estimator::new("rule", 3, Draws::Own, rule);
         let protocol = Protocol {
             name: "t".into(),
@@ -626,9 +771,12 @@ mod tests {
             steps: 1,
             snapshots: 1,
         };
-        let mut chunk = Chunk::new(&mdp, &q_star, &est, &protocol, &[0]);
-        for (j, v) in [3.0, 6.0, 9.0].into_iter().enumerate() {
-            chunk.tables[j * 2 + 1] = v;
+        let mut chunk = Chunk::new(&est, &protocol, &[(0, &world)]);
+        for (j, values) in [[10.0, 6.0, 0.0], [0.0, 6.0, 10.0], [8.0, 7.0, 0.0]]
+            .into_iter()
+            .enumerate()
+        {
+            chunk.tables[j * 6 + 3..j * 6 + 6].copy_from_slice(&values);
         }
         chunk.buffers[0].push(Stored {
             reward: 1.0,
@@ -637,27 +785,28 @@ mod tests {
             next: 1,
         });
         chunk.update(&device());
-        (0..3).map(|j| chunk.tables[j * 2]).collect()
+        (0..3).map(|j| chunk.tables[j * 6]).collect()
     }
 
     #[test]
-    fn the_bc3_target_reads_all_k_members() {
-        // alpha = 1: each entry becomes the target r + gamma * rule(3, 6, 9).
+    fn the_bc3_target_is_the_mean_at_the_means_argmax() {
+        // r + gamma * rule(Q_1..3(s', a*)) with a* the rule's own argmax: the mean at action 1
+        // (not the mean of the members' maxima, 1 + 9.33, nor any member's own argmax), the min
+        // [0, 6, 0] at action 1, the max [10, 7, 10] at action 0 (ties to the lowest).
         for (rule, want) in [
-            (AggregateRule::Mean, 7.0),
-            (AggregateRule::Min, 4.0),
-            (AggregateRule::Max, 10.0),
+            (AggregateRule::Mean, 1.0 + 19.0 / 3.0),
+            (AggregateRule::Min, 7.0),
+            (AggregateRule::Max, 11.0),
         ] {
             for (j, v) in one_update(rule.clone()).into_iter().enumerate() {
-                assert!((v - want).abs() < 1e-6, "{rule:?}, member {j}: {v}");
+                assert!((v - want).abs() < 1e-5, "{rule:?}, member {j}: {v} against {want}");
             }
         }
     }
 
     #[test]
     fn bad_estimators_are_refused() {
-        let mdp = FiniteMdp::maximisation_bias(4);
-        let q_star = mdp.q_star(1e-12);
+        let world = [World::new(FiniteMdp::maximisation_bias(4))];
         let protocol = Protocol {
             name: "t".into(),
             init: Init::NearOptimal { std: 0.1 },
@@ -667,9 +816,9 @@ mod tests {
             snapshots: 1,
         };
         let zero = Estimator::new("none", 0, Draws::Own, AggregateRule::Mean);
-        assert!(run(&mdp, &q_star, &zero, &protocol, &[0], 1, &device()).is_err());
+        assert!(run(&world, &zero, &protocol, &[0], 1, &device()).is_err());
         let redq = Estimator::new("redq", 2, Draws::Own, AggregateRule::SubsetMin { m: 3 });
-        let e = run(&mdp, &q_star, &redq, &protocol, &[0], 1, &device()).unwrap_err();
+        let e = run(&world, &redq, &protocol, &[0], 1, &device()).unwrap_err();
         assert!(e.to_string().contains("redq(3)"), "{e}");
     }
 }

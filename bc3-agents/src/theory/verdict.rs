@@ -132,6 +132,8 @@ pub fn closer_to_zero(
 pub struct Convergence {
     /// The MDP.
     pub mdp: String,
+    /// The protocol (`convergence`, or the `convergence-constant-step` control).
+    pub protocol: String,
     /// The estimator.
     pub estimator: String,
     /// Seeds.
@@ -147,17 +149,25 @@ pub struct Convergence {
     pub slope: (f64, f64),
     /// Mean across-member std (ddof 1) at the last step (NaN for one table).
     pub end_member_std: f64,
-    /// Holds: the slope's interval lies below 0 and the ratio's upper bound below
-    /// [`CONVERGED_RATIO`]; fails: the slope's interval lies above 0.
+    /// Holds: the slope's interval lies below `-STALL_SLOPE` and the ratio's upper bound below
+    /// [`CONVERGED_RATIO`]; fails: the slope's interval lies above `-STALL_SLOPE` (the error
+    /// has stalled or grows).
     pub outcome: Outcome,
 }
 
 /// The fraction of its initial error a converging estimator must be below at the end.
 pub const CONVERGED_RATIO: f64 = 0.05;
 
+/// The slowest decay that still counts as falling: over the run's second half the error must
+/// shrink at least like `steps^-STALL_SLOPE`. An error on a plateau (log-log slope near 0)
+/// fails, so that the verdict can fail where the theorem's conditions do not hold; the
+/// converging runs' slopes are -0.3 to -1.1.
+pub const STALL_SLOPE: f64 = 0.05;
+
 /// Theorem 5.2's verdict from each seed's `(step, max error)` series and end member std.
 pub fn convergence(
     mdp: &str,
+    protocol: &str,
     estimator: &str,
     steps: &[usize],
     errors: &[Vec<f64>],
@@ -184,15 +194,16 @@ pub fn convergence(
     let (slope, ratio) = (with_ci(&slopes), with_ci(&ratio));
     let outcome = if !(slope.1.is_finite() && ratio.1.is_finite()) || slope.1 == 0.0 {
         Outcome::NoVerdict
-    } else if slope.0 + slope.1 < 0.0 && ratio.0 + ratio.1 < CONVERGED_RATIO {
+    } else if slope.0 + slope.1 < -STALL_SLOPE && ratio.0 + ratio.1 < CONVERGED_RATIO {
         Outcome::Holds
-    } else if slope.0 - slope.1 > 0.0 {
+    } else if slope.0 - slope.1 > -STALL_SLOPE {
         Outcome::Fails
     } else {
         Outcome::TooShortToTell
     };
     Convergence {
         mdp: mdp.into(),
+        protocol: protocol.into(),
         estimator: estimator.into(),
         seeds,
         start_error: mean(&start),
@@ -279,10 +290,37 @@ mod tests {
                     .collect()
             })
             .collect();
-        let c = convergence("m", "e", &steps, &falling, &[0.0; 5]);
+        let c = convergence("m", "p", "e", &steps, &falling, &[0.0; 5]);
         assert_eq!(c.outcome, Outcome::Holds, "{c:?}");
         assert!((c.slope.0 + 1.02).abs() < 0.05, "{c:?}");
-        let flat: Vec<Vec<f64>> = steps.iter().map(|_| vec![1.0, 1.1, 0.9, 1.05, 0.95]).collect();
-        assert_ne!(convergence("m", "e", &steps, &flat, &[0.0; 5]).outcome, Outcome::Holds);
+        // A plateau with noise around it (a constant step's end state): its slope's interval
+        // straddles 0, which the verdict reads as stalled.
+        let flat: Vec<Vec<f64>> = steps
+            .iter()
+            .enumerate()
+            .map(|(t, _)| {
+                (0..5)
+                    .map(|i| 1.0 + 0.005 * (((t * 7 + i * 3) % 5) as f64 - 2.0))
+                    .collect()
+            })
+            .collect();
+        let c = convergence("m", "p", "e", &steps, &flat, &[0.0; 5]);
+        assert_eq!(c.outcome, Outcome::Fails, "{c:?}");
+        // A slow fall (steps^-0.02) is stalled too; steps^-0.2 still falls but has not reached
+        // 5% of the start: too short to tell.
+        let power = |p: f64| -> Vec<Vec<f64>> {
+            steps
+                .iter()
+                .map(|&s| (0..5).map(|i| (1.0 + s as f64).powf(-p - 0.001 * i as f64)).collect())
+                .collect()
+        };
+        assert_eq!(
+            convergence("m", "p", "e", &steps, &power(0.02), &[0.0; 5]).outcome,
+            Outcome::Fails
+        );
+        assert_eq!(
+            convergence("m", "p", "e", &steps, &power(0.2), &[0.0; 5]).outcome,
+            Outcome::TooShortToTell
+        );
     }
 }

@@ -23,7 +23,7 @@ pub struct TheoryArgs {
     /// Output directory.
     #[arg(long, default_value = "results/theory")]
     out: PathBuf,
-    /// Seeds per (MDP, estimator, protocol).
+    /// Seeds per (case, estimator, protocol); a per-seed case draws one random MDP per seed.
     #[arg(long, default_value_t = 1000)]
     seeds: u64,
     /// Env steps of the bias protocol (Theorems 3.1, 3.2).
@@ -35,9 +35,13 @@ pub struct TheoryArgs {
     /// Ensemble sizes of BC3, comma-separated.
     #[arg(long, default_value = "2,5,7", value_delimiter = ',')]
     members: Vec<usize>,
-    /// Reward-noise stds of the random MDPs, comma-separated.
+    /// Reward-noise stds of the random MDPs (one MDP per seed), comma-separated.
     #[arg(long, default_value = "0.5,1,2", value_delimiter = ',')]
     noise: Vec<f64>,
+    /// Reward-noise stds at which every seed also learns on MDP seed 0's one random MDP,
+    /// comma-separated (empty: none).
+    #[arg(long, default_value = "1", value_delimiter = ',')]
+    fixed_mdp_noise: Vec<f64>,
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -55,8 +59,10 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
     if args.members.iter().any(|&k| k < 2) {
         bail!("--members {:?}: BC3's ensembles need K >= 2", args.members);
     }
-    if args.noise.iter().any(|&n| !(n.is_finite() && n > 0.0)) {
-        bail!("--noise {:?}: reward-noise stds must be finite and > 0", args.noise);
+    for (flag, levels) in [("--noise", &args.noise), ("--fixed-mdp-noise", &args.fixed_mdp_noise)] {
+        if levels.iter().any(|&n| !(n.is_finite() && n > 0.0)) {
+            bail!("{flag} {levels:?}: reward-noise stds must be finite and > 0");
+        }
     }
     if args.bias_steps < 2 || args.convergence_steps < 2 {
         bail!("--bias-steps and --convergence-steps must be >= 2");
@@ -66,6 +72,7 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
         bias_steps: args.bias_steps,
         convergence_steps: args.convergence_steps,
         noise_levels: args.noise.clone(),
+        fixed_mdp_noise_levels: args.fixed_mdp_noise.clone(),
         members: args.members.clone(),
         chunk: args.chunk.max(1),
     };
@@ -95,11 +102,12 @@ pub fn run(args: &TheoryArgs) -> Result<()> {
     )?;
     let summary = serde_json::json!({
         "command": format!(
-            "bc3-bench theory --seeds {} --bias-steps {} --convergence-steps {} --members {} --noise {}",
-            args.seeds, args.bias_steps, args.convergence_steps, join(&args.members), join(&args.noise)
+            "bc3-bench theory --seeds {} --bias-steps {} --convergence-steps {} --members {} --noise {} --fixed-mdp-noise {}",
+            args.seeds, args.bias_steps, args.convergence_steps, join(&args.members), join(&args.noise),
+            join(&args.fixed_mdp_noise)
         ),
         "seeds": args.seeds,
-        "mdps": bc3_agents::theory::suite::mdps(&config).iter().map(|m| m.name.clone()).collect::<Vec<_>>(),
+        "mdps": bc3_agents::theory::suite::case_names(&config),
         "protocols": format!("{:?}", bc3_agents::theory::suite::protocols(&config)),
         "provenance": Provenance::current(&this_build()),
         "threads": rayon::current_num_threads(),
@@ -242,9 +250,12 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
          - **bc3-random-init-kK**: the same on one shared draw (the members differ only by their \
            initialisation).\n\n\
          MDPs: `max-bias` is Sutton and Barto's Example 6.7 (B has 10 actions with reward N(-0.1, 1), \
-         undiscounted); `random-20x5-noiseσ` is one random MDP (20 states, 5 actions, 3 successors \
-         per pair, mean rewards U(-1, 1), gamma 0.9, episodes of 50 steps, MDP seed 0) with Gaussian \
-         reward noise σ.\n\n\
+         undiscounted), the same MDP for every seed. `random-20x5-noiseσ` draws **one random MDP per \
+         seed** (seed i learns on MDP seed i: 20 states, 5 actions, 3 successors per pair with \
+         Dirichlet(1) probabilities, mean rewards U(-1, 1), gamma 0.9, episodes of 50 steps, Gaussian \
+         reward noise σ), so its verdicts are about random MDPs of that shape, the spread over MDPs \
+         included, not about one of them. `random-20x5-noiseσ-mdp0` is MDP seed 0 alone, for every \
+         seed: the one MDP earlier runs measured, kept as a named second case.\n\n\
          Protocols:\n\n\
          - **bias** (Theorems 3.1, 3.2): tables start at Q* + N(0, 0.1²) per member and entry, constant \
            step 0.1 (the deep agents' regime), epsilon-greedy behaviour (0.1) on the actor rule, \
@@ -254,7 +265,9 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
            and pair (condition 6: the sum diverges, the sum of squares converges), uniform behaviour \
            (condition 1), {conv} steps. The statistic is `max |Q_k - Q*|` over members and pairs. The \
            initial error decays like `exp(-(1 - gamma) sum of steps)`, so the exponent sits near 0.5 (a \
-           first run at 0.8 and 20k steps kept 15-60% of the random MDPs' initial error: too short to tell).\n\n\
+           first run at 0.8 and 20k steps kept 15-60% of the random MDPs' initial error: too short to tell).\n\
+         - **{control}** (the control): the convergence protocol at a constant step 0.1, which breaks \
+           condition 6, for ddpg and one BC3; Theorem 5.2's verdict must not read \"holds\" there.\n\n\
          Verdicts: a claim **holds** where the 95% interval of the difference lies above 0, **fails** \
          where it lies below, and is **too short to tell** where it contains 0; zero variance gives no \
          verdict. Signed biases use Welch's t interval; \"closer to Q*\" compares the groups' |mean \
@@ -263,6 +276,7 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
         seeds = config.seeds,
         bias = config.bias_steps,
         conv = config.convergence_steps,
+        control = bc3_agents::theory::suite::CONTROL,
     );
     let group =
         |prefix: &str| -> Vec<&Comparison> { v.comparisons.iter().filter(|c| c.claim.starts_with(prefix)).collect() };
@@ -316,16 +330,50 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
             md.push('\n');
         }
     }
+    let settled = v.drift.iter().filter(|d| d.settled).count();
+    let _ = write!(
+        md,
+        "## The bias claims' horizon: has the statistic settled?\n\n\
+         Every bias claim above is made at the bias protocol's horizon, {bias} steps. Per seed, the change of \
+         the greedy value's bias over the last quarter (its least-squares slope there times the quarter's \
+         length), mean and 95% half-width over seeds, against the statistic's own mean and half-width; \
+         *settled* where the change is within that half-width. {settled} of {cells} cells have settled; where \
+         one has not, its claims hold at {bias} steps and may not at a longer horizon.\n\n\
+         | MDP | estimator | bias statistic | change over the last quarter | settled |\n|---|---|---|---|---|\n",
+        bias = config.bias_steps,
+        cells = v.drift.len(),
+    );
+    for d in &v.drift {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:+.4} ± {:.4} | {:+.4} ± {:.4} | {} |",
+            d.mdp,
+            d.estimator,
+            d.statistic.0,
+            d.statistic.1,
+            d.last_quarter.0,
+            d.last_quarter.1,
+            if d.settled { "yes" } else { "no" }
+        );
+    }
+    md.push('\n');
     let _ = write!(
         md,
         "## Theorem 5.2: BC3 converges to Q*\n\n\
-         Holds where the log-log slope of `max |Q - Q*|` over the run's second half is below 0 (its 95% \
-         interval) and the end error is below {ratio}% of the start error (the interval's upper end); \
-         fails where the slope's interval lies above 0. A finite run can only show the error still \
-         falling; the other estimators are shown for reference.\n\n\
-         | MDP | estimator | seeds | start error | end error | end / start | late slope | end member std | verdict |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
-        ratio = bc3_agents::theory::verdict::CONVERGED_RATIO * 100.0
+         Holds where the log-log slope of `max |Q - Q*|` over the run's second half lies below -{stall} (its \
+         95% interval: the error still falls at least like steps^-{stall}) and the end error is below {ratio}% \
+         of the start error (the interval's upper end); **fails** where the slope's interval lies above -{stall}: \
+         the error has stalled or grows. The control ({control}) breaks the theorem's step-size condition, so \
+         there the verdict is expected to read fails (or at least not holds): it shows that this rule can fail.\n\n\
+         What a finite run can show: that the error is still falling at the end and has fallen below a set \
+         fraction of where it started, not that it reaches 0 (convergence is a limit); a stall or a rise is \
+         evidence against. The other estimators (DDPG's Q-learning converges under the same conditions) are \
+         shown for reference.\n\n\
+         | MDP | protocol | estimator | seeds | start error | end error | end / start | late slope | end member std | verdict |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+        ratio = bc3_agents::theory::verdict::CONVERGED_RATIO * 100.0,
+        stall = bc3_agents::theory::verdict::STALL_SLOPE,
+        control = bc3_agents::theory::suite::CONTROL,
     );
     for c in &v.convergence {
         let _ = writeln!(md, "{}", convergence_row(c));
@@ -336,8 +384,9 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
 
 fn convergence_row(c: &Convergence) -> String {
     format!(
-        "| {} | {} | {} | {:.3} | {:.4} ± {:.4} | {:.4} ± {:.4} | {:.3} ± {:.3} | {} | **{}** |",
+        "| {} | {} | {} | {} | {:.3} | {:.4} ± {:.4} | {:.4} ± {:.4} | {:.3} ± {:.3} | {} | **{}** |",
         c.mdp,
+        c.protocol,
         c.estimator,
         c.seeds,
         c.start_error,
@@ -370,14 +419,14 @@ fn figure(out: &std::path::Path, cells: &[Cell], config: &SuiteConfig) -> Result
         .collect();
     let mut panels = Vec::new();
     for (protocol, label) in [("bias", "greedy value's bias"), ("convergence", "log10 max |Q - Q*|")] {
-        for mdp in bc3_agents::theory::suite::mdps(config) {
+        for mdp in bc3_agents::theory::suite::case_names(config) {
             let series = names
                 .iter()
                 .enumerate()
                 .filter_map(|(colour, name)| {
                     let c = cells
                         .iter()
-                        .find(|c| c.mdp == mdp.name && c.protocol == protocol && &c.estimator.name == name)?;
+                        .find(|c| c.mdp == mdp && c.protocol == protocol && &c.estimator.name == name)?;
                     let points = c
                         .curves
                         .steps
@@ -401,7 +450,7 @@ fn figure(out: &std::path::Path, cells: &[Cell], config: &SuiteConfig) -> Result
                 })
                 .collect();
             panels.push(Panel {
-                title: format!("{} — {label}", mdp.name),
+                title: format!("{mdp} — {label}"),
                 series,
             });
         }
