@@ -113,12 +113,14 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             continue;
         }
         let runs = find_runs(std::slice::from_ref(dir))?;
-        let (env, claims) = section(&mut md, &name, &runs, &fig_dir, &page_dir, &sweeps)?;
-        let paths = runs
-            .iter()
-            .map(|r| (format!("{}-s{}", r.algo, r.seed), r.code_path.clone()))
-            .collect();
-        across.push((name, env, claims, paths));
+        for (env, claims) in section(&mut md, &name, &runs, &fig_dir, &page_dir, &sweeps)? {
+            let paths = runs
+                .iter()
+                .filter(|r| r.env == env)
+                .map(|r| (format!("{}-s{}", r.algo, r.seed), r.code_path.clone()))
+                .collect();
+            across.push((name.clone(), env, claims, paths));
+        }
         all_runs.push(runs);
     }
     claims_across(&mut md, &across);

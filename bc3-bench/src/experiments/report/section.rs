@@ -63,7 +63,10 @@ fn missing_cells(sweeps: &Path, name: &str, runs: &[RunResults]) -> Option<Strin
     })
 }
 
-/// One experiment's section; returns its task and its Figure-1 claims' verdicts.
+/// One experiment's section; returns, per task, the task and its Figure-1 claims' verdicts.
+/// An experiment over several tasks (a sweep over a set of tasks) gets one subsection per task:
+/// returns and statistics never pool tasks here (the across-task section does that, on
+/// normalised returns).
 pub(super) fn section(
     md: &mut String,
     name: &str,
@@ -71,17 +74,7 @@ pub(super) fn section(
     fig_dir: &Path,
     page_dir: &Path,
     sweeps: &Path,
-) -> Result<(String, Vec<ClaimVerdict>)> {
-    let stem = fig_dir.join(name);
-    plot_runs(
-        runs,
-        &stem,
-        Some(&format!("{name}: evaluation return (mean ± 1 std over seeds)")),
-    )?;
-    let rel = |suffix: &str| {
-        let p = PathBuf::from(format!("{}{suffix}.png", stem.display()));
-        p.strip_prefix(page_dir).unwrap_or(&p).display().to_string()
-    };
+) -> Result<Vec<(String, Vec<ClaimVerdict>)>> {
     // Unfinished cells (no summary.json) are named and left out of every table and claim.
     let finished: Vec<RunResults> = runs.iter().filter(|r| r.code_path != "unfinished").cloned().collect();
     let unfinished: Vec<String> = runs
@@ -89,8 +82,6 @@ pub(super) fn section(
         .filter(|r| r.code_path == "unfinished")
         .map(|r| format!("{}-{}-s{}", r.algo, r.env, r.seed))
         .collect();
-    let groups = by_algo(&finished);
-    let step = common_eval_step(&groups).unwrap_or(0);
     let envs: Vec<&str> = {
         let mut e: Vec<&str> = runs.iter().map(|r| r.env.as_str()).collect();
         e.sort();
@@ -109,34 +100,73 @@ pub(super) fn section(
         );
     }
     let _ = writeln!(md, "{}\n", provenance_line(runs));
+    if let [env] = envs.as_slice() {
+        let claims = task_section(md, name, &fig_dir.join(name), runs, &finished, page_dir)?;
+        return Ok(vec![((*env).to_owned(), claims)]);
+    }
+    let mut out = Vec::new();
+    for env in envs {
+        let _ = writeln!(md, "### {name}: {env}\n");
+        let of_env = |r: &&RunResults| r.env == env;
+        let runs: Vec<RunResults> = runs.iter().filter(of_env).cloned().collect();
+        let finished: Vec<RunResults> = finished.iter().filter(of_env).cloned().collect();
+        let stem = fig_dir.join(format!("{name}-{env}"));
+        let claims = task_section(md, &format!("{name} {env}"), &stem, &runs, &finished, page_dir)?;
+        out.push((env.to_owned(), claims));
+    }
+    Ok(out)
+}
+
+/// One task's part of an experiment's section: compute, curves, returns, statistics, bias and
+/// claims, its figures at `stem`.
+fn task_section(
+    md: &mut String,
+    label: &str,
+    stem: &Path,
+    runs: &[RunResults],
+    finished: &[RunResults],
+    page_dir: &Path,
+) -> Result<Vec<ClaimVerdict>> {
+    plot_runs(
+        runs,
+        stem,
+        Some(&format!("{label}: evaluation return (mean ± 1 std over seeds)")),
+    )?;
+    let rel = |suffix: &str| {
+        let p = PathBuf::from(format!("{}{suffix}.png", stem.display()));
+        p.strip_prefix(page_dir).unwrap_or(&p).display().to_string()
+    };
+    let groups = by_algo(finished);
+    let step = common_eval_step(&groups).unwrap_or(0);
     if let Some(line) = compute_line(&groups) {
         let _ = writeln!(md, "{line}\n");
     }
-    let _ = writeln!(md, "![{name} learning curves]({})\n", rel(""));
+    let _ = writeln!(md, "![{label} learning curves]({})\n", rel(""));
     returns_table(md, &groups, step);
-    few_run_statistics(md, &groups, step, &stem)?;
+    few_run_statistics(md, &groups, step, stem)?;
     let mut claims = Vec::new();
     if runs.iter().any(|r| !r.bias.is_empty()) {
-        let _ = writeln!(md, "![{name} estimated vs true value]({})\n", rel("-bias"));
+        let _ = writeln!(md, "![{label} estimated vs true value]({})\n", rel("-bias"));
         if runs.iter().any(|r| r.bias.iter().any(|b| b.alpha > 0.0)) {
-            let _ = writeln!(md, "![{name} estimated vs true soft value]({})\n", rel("-bias-soft"));
+            let _ = writeln!(md, "![{label} estimated vs true soft value]({})\n", rel("-bias-soft"));
         }
         let _ = writeln!(md, "{}\n", bias_protocol_line(&groups));
         bias_table(md, &groups);
         md.push_str("Claims of the paper's Figure 1:\n\n");
         claims = bias_claims(md, &groups);
     }
-    let claim = if envs.iter().any(|e| e.starts_with("Humanoid") || e.starts_with("Ant")) {
+    let high = |e: &str| e.starts_with("Humanoid") || e.starts_with("Ant");
+    let claim = if runs.iter().any(|r| high(&r.env)) {
         "BC3 learns better on high-dimensional tasks"
     } else {
         "BC3 learns at least as well on low-dimensional tasks"
     };
     md.push_str("Claims about returns:\n\n");
-    if envs.iter().any(|e| e.starts_with("Humanoid-")) {
+    if runs.iter().any(|r| r.env.starts_with("Humanoid-")) {
         ddpg_progress_claim(md, &groups, step);
     }
     return_claims(md, &groups, claim, step);
-    Ok((envs.join(", "), claims))
+    Ok(claims)
 }
 
 /// The tabular experiment's page (`bc3-bench theory`'s `theory.md`), one heading level down,
@@ -292,5 +322,41 @@ mod tests {
             md.contains("  - vs sac (controlled: the two differ only in the critic ensemble): "),
             "{md}"
         );
+    }
+    #[test]
+    fn an_experiment_over_two_tasks_never_pools_them() {
+        // Hopper: bc3 and sac-table1, 3 seeds each, bc3 wholly above; Walker2d: sac-table1 alone.
+        let cell = |algo: &str, agent: &str, env: &str, seed: u64, ret: f64| {
+            let mut r = super::super::fixtures::run(algo, seed, agent, &[]);
+            r.env = env.into();
+            r.eval = vec![(100_000, ret), (200_000, ret)];
+            r
+        };
+        let (bc3, sac) = (super::super::fixtures::BC3, super::super::fixtures::SAC_T1);
+        let mut runs = Vec::new();
+        for s in 0..3 {
+            runs.push(cell("bc3", bc3, "Hopper-v5", s, 2000.0 + 10.0 * s as f64));
+            runs.push(cell("sac-table1", sac, "Hopper-v5", s, 400.0 + 10.0 * s as f64));
+        }
+        runs.push(cell("sac-table1", sac, "Walker2d-v5", 0, 5000.0));
+        let dir = tempfile::tempdir().unwrap();
+        let mut md = String::new();
+        let out = section(&mut md, "two", &runs, dir.path(), dir.path(), dir.path()).unwrap();
+        let envs: Vec<&str> = out.iter().map(|(e, _)| e.as_str()).collect();
+        assert_eq!(envs, ["Hopper-v5", "Walker2d-v5"]);
+        assert!(
+            md.contains("### two: Hopper-v5") && md.contains("### two: Walker2d-v5"),
+            "{md}"
+        );
+        assert!(!md.contains("NaN"), "{md}");
+        // Hopper's sac-table1 row holds its 3 seeds alone, not Walker2d's 5000 beside them.
+        let hopper = &md[md.find("### two: Hopper-v5").unwrap()..md.find("### two: Walker2d-v5").unwrap()];
+        let row = hopper.lines().find(|l| l.starts_with("| sac-table1 | 3 |")).unwrap();
+        assert!(
+            row.contains("s0: 400, s1: 410, s2: 420") && !row.contains("5000"),
+            "{row}"
+        );
+        assert!(hopper.contains("- P(BC3 > sac-table1) = 1.00 [1.00, 1.00]"), "{hopper}");
+        assert!(dir.path().join("two-Hopper-v5.png").is_file());
     }
 }
