@@ -1,7 +1,8 @@
 """The cost of the Python crossing: env steps/s of SAC's learning phase (one update per env
 step) for bc3 on a Gymnasium env object (Python in the loop), bc3 on the same task natively (no
-Python in the loop), and Stable-Baselines3 on the same env objects with the same networks,
-batch and buffer, at one thread, in interleaved rounds.
+Python in the loop), `bc3.SAC` (the SB3-compatible class, called exactly as the SB3 column is),
+and Stable-Baselines3 on the same env objects with the same networks, batch and buffer, at one
+thread, in interleaved rounds.
 
     python bc3-py/bench/bridge_speed.py --tasks Pendulum-v1,Hopper-v5 --rounds 3 --steps 3000
 
@@ -38,18 +39,36 @@ def bc3_rate(task, native, steps, out):
     return steps / (time.perf_counter() - t)
 
 
-def sb3_rate(task, steps):
-    import torch
-    from stable_baselines3 import SAC
+def sb3_rate(task, steps, sac_class=None, **extra):
+    """SB3's SAC, or with `sac_class` another class called the same way (`bc3.SAC`)."""
+    if sac_class is None:
+        import torch
+        from stable_baselines3 import SAC
 
-    torch.set_num_threads(1)
+        torch.set_num_threads(1)
+        sac_class = SAC
     hidden, batch, warmup = SHAPES[task]
-    model = SAC("MlpPolicy", gymnasium.make(task), policy_kwargs={"net_arch": hidden},
-                batch_size=batch, learning_starts=warmup, buffer_size=100_000, train_freq=1,
-                gradient_steps=1, seed=0, device="cpu", verbose=0)
+    model = sac_class("MlpPolicy", gymnasium.make(task), policy_kwargs={"net_arch": hidden},
+                      batch_size=batch, learning_starts=warmup, buffer_size=100_000, train_freq=1,
+                      gradient_steps=1, seed=0, device="cpu", verbose=0, **extra)
     model.learn(warmup + 1)
     t = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - t)
+
+
+def gym_rate(task, steps):
+    """Gymnasium's own step with random actions (resetting at episode ends): what the bridge
+    adds on top of is `1/bridge - 1/native - 1/gym` seconds a step."""
+    env = gymnasium.make(task)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    t = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
     return steps / (time.perf_counter() - t)
 
 
@@ -58,7 +77,7 @@ def main():
     p.add_argument("--tasks", default="Pendulum-v1,Hopper-v5")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--impls", default="bc3-bridge,bc3-native,sb3")
+    p.add_argument("--impls", default="bc3-bridge,bc3-native,bc3-sb3,sb3,gym")
     args = p.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     print(f"# load before: {os.getloadavg()}", file=sys.stderr)
@@ -72,6 +91,10 @@ def main():
                         rate = bc3_rate(task, False, args.steps, out)
                     elif impl == "bc3-native":
                         rate = bc3_rate(task, True, args.steps, out)
+                    elif impl == "gym":
+                        rate = gym_rate(task, args.steps)
+                    elif impl == "bc3-sb3":
+                        rate = sb3_rate(task, args.steps, bc3.SAC, bc3_out=out, bc3_threads=1)
                     else:
                         rate = sb3_rate(task, args.steps)
                     print(f"{r},{task},{impl},{rate:.1f}", flush=True)
