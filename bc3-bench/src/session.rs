@@ -33,6 +33,16 @@ pub const EXIT_STOPPED: i32 = 75;
 #[error("{0}")]
 pub struct Stopped(pub String);
 
+/// The message a panicked thread left (its payload when it is a string: `panic!("literal")`
+/// gives a `&str`, a formatted `panic!` a `String`), for the error that reports the panic.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into())
+}
+
 /// Runs `f` inside a rayon pool of `threads` workers (0: one per core), the pool every
 /// parallel part of a run (products, Adam, Polyak, bias rollouts) uses.
 pub fn with_threads<T>(threads: usize, f: impl FnOnce() -> Result<T> + Send) -> Result<T>
@@ -257,4 +267,20 @@ fn write_summary(run_dir: &RunDir, run: &RunConfig, summary: &TrainSummary, at: 
     });
     write_atomic(&run_dir.summary(), serde_json::to_string_pretty(&json)?.as_bytes())?;
     Ok(final_eval)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::panic_message;
+
+    #[test]
+    fn a_worker_panic_keeps_its_message() {
+        let join = |f: fn()| {
+            let payload = std::thread::spawn(f).join().unwrap_err();
+            panic_message(payload.as_ref())
+        };
+        assert_eq!(join(|| panic!("a literal")), "a literal");
+        assert_eq!(join(|| panic!("formatted {}", 42)), "formatted 42");
+        assert_eq!(join(|| std::panic::panic_any(7u32)), "no message");
+    }
 }

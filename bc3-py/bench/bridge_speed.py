@@ -16,6 +16,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 
 import gymnasium
 import numpy as np
@@ -26,16 +27,25 @@ import bc3
 SHAPES = {"Pendulum-v1": ([64, 64], 128, 1000), "Hopper-v5": ([256, 256], 256, 1000)}
 
 
-def bc3_rate(task, native, steps, out):
+def bc3_rate(task, native, steps, out, phase="learning"):
+    """bc3's env steps/s in the learning phase, or (`phase="warmup"`) in the warm-up phase:
+    random actions, no updates, what the crossing costs without the updates beside it."""
     hidden, batch, warmup = SHAPES[task]
+    if phase == "warmup":
+        warmup = 100
     env = task if native else gymnasium.make(task)
     eval_env = None if native else gymnasium.make(task)
     agent = bc3.Agent("sac", env, eval_env=eval_env, seed=0, out=out, threads=1, overrides={
-        "agent.hidden": hidden, "agent.batch_size": batch, "trainer.learning_starts": warmup,
+        "agent.hidden": hidden, "agent.batch_size": batch,
+        "trainer.learning_starts": warmup if phase == "learning" else 10**9,
         "trainer.eval_every": 0, "trainer.checkpoint_every": 0, "trainer.buffer_capacity": 100_000})
-    agent.learn(warmup + 1, progress_bar=False, rerun="off")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the warm-up phase's "no gradient update will run"
+        agent.learn(warmup + 1, progress_bar=False, rerun="off")
     t = time.perf_counter()
-    agent.learn(warmup + 1 + steps, progress_bar=False, rerun="off")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        agent.learn(warmup + 1 + steps, progress_bar=False, rerun="off")
     return steps / (time.perf_counter() - t)
 
 
@@ -78,6 +88,9 @@ def main():
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--impls", default="bc3-bridge,bc3-native,bc3-sb3,sb3,gym")
+    p.add_argument("--phase", default="learning", choices=["learning", "warmup"],
+                   help="warmup: bc3's rows without updates (e.g. --steps 6000 "
+                        "--impls bc3-bridge,bc3-native,gym)")
     args = p.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     print(f"# load before: {os.getloadavg()}", file=sys.stderr)
@@ -88,9 +101,9 @@ def main():
                 for impl in args.impls.split(","):
                     out = os.path.join(tmp, f"r{r}-{impl}")
                     if impl == "bc3-bridge":
-                        rate = bc3_rate(task, False, args.steps, out)
+                        rate = bc3_rate(task, False, args.steps, out, args.phase)
                     elif impl == "bc3-native":
-                        rate = bc3_rate(task, True, args.steps, out)
+                        rate = bc3_rate(task, True, args.steps, out, args.phase)
                     elif impl == "gym":
                         rate = gym_rate(task, args.steps)
                     elif impl == "bc3-sb3":

@@ -16,7 +16,7 @@ use std::time::Duration;
 
 use bc3_agents::{Agent, AgentBuilder, Checkpoint, Provenance, RunConfig};
 use bc3_bench::session::{
-    RerunMode, RunDir, RunLock, SessionOptions, Stopped, this_build, train_session, with_threads,
+    RerunMode, RunDir, RunLock, SessionOptions, Stopped, panic_message, this_build, train_session, with_threads,
 };
 use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
@@ -78,15 +78,6 @@ struct LearnerState {
 fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
     let text = std::ffi::CString::new(message.replace('\0', " ")).map_err(value_error)?;
     PyErr::warn(py, &py.get_type::<PyUserWarning>(), &text, 1)
-}
-
-/// The message a panicked thread left (its payload, when it is a string).
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    payload
-        .downcast_ref::<&str>()
-        .map(|s| (*s).to_owned())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "no message".into())
 }
 
 /// An agent with its run: `learn`, `predict`, `save`, `load`.

@@ -378,8 +378,57 @@ fn page(config: &SuiteConfig, v: &Verdicts, wall: f64) -> String {
     for c in &v.convergence {
         let _ = writeln!(md, "{}", convergence_row(c));
     }
+    md.push('\n');
+    md.push_str(&control_summary(v));
     md.push_str("\n![theory figure](figure.png)\n");
     md
+}
+
+/// What the constant-step control's verdicts say about the convergence rule: where it fails the
+/// rule can fail; where it holds the rule cannot tell that control from convergence at this
+/// horizon (the page says which cells).
+fn control_summary(v: &Verdicts) -> String {
+    use bc3_agents::theory::Outcome;
+    let control: Vec<&Convergence> = v
+        .convergence
+        .iter()
+        .filter(|c| c.protocol == bc3_agents::theory::suite::CONTROL)
+        .collect();
+    if control.is_empty() {
+        return String::new();
+    }
+    let named = |o: Outcome| -> Vec<String> {
+        control
+            .iter()
+            .filter(|c| c.outcome == o)
+            .map(|c| format!("{} / {}", c.mdp, c.estimator))
+            .collect()
+    };
+    let (fails, holds) = (named(Outcome::Fails), named(Outcome::Holds));
+    let undecided = control.len() - fails.len() - holds.len();
+    let mut out = format!(
+        "**The control:** of its {} cells, the verdict reads fails on {}, holds on {} and decides nothing on {}. ",
+        control.len(),
+        fails.len(),
+        holds.len(),
+        undecided
+    );
+    out.push_str(&if fails.is_empty() {
+        "It never fails here, so at this horizon the rule has not been seen to fail on a run that breaks the theorem's condition. ".to_owned()
+    } else {
+        format!("The rule can fail, and does where the error stalls ({}). ", fails.join(", "))
+    });
+    if !holds.is_empty() {
+        let _ = write!(
+            out,
+            "Where it holds ({}), a constant step's error is still falling and already below the set fraction \
+             at the last step: at this horizon the rule cannot tell that transient from convergence, so a \
+             \"holds\" above is evidence of a falling error, not of convergence.",
+            holds.join(", ")
+        );
+    }
+    out.push('\n');
+    out
 }
 
 fn convergence_row(c: &Convergence) -> String {
@@ -466,4 +515,49 @@ fn figure(out: &std::path::Path, cells: &[Cell], config: &SuiteConfig) -> Result
         "",
         false,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use bc3_agents::theory::verdict::convergence;
+
+    use super::*;
+
+    #[test]
+    fn the_control_summary_names_where_the_rule_fails_and_where_it_cannot_tell() {
+        let steps: Vec<usize> = (0..=10).map(|t| t * 100).collect();
+        let series = |p: f64| -> Vec<Vec<f64>> {
+            steps
+                .iter()
+                .map(|&s| {
+                    (0..5)
+                        .map(|i| 10.0 * (1.0 + s as f64).powf(-p - 0.001 * i as f64))
+                        .collect()
+                })
+                .collect()
+        };
+        let control = bc3_agents::theory::suite::CONTROL;
+        let v = Verdicts {
+            comparisons: vec![],
+            convergence: vec![
+                convergence("flat", control, "ddpg", &steps, &series(0.0), &[0.0; 5]),
+                convergence("fast", control, "bc3-k5", &steps, &series(1.0), &[0.0; 5]),
+                convergence("fast", "convergence", "bc3-k5", &steps, &series(1.0), &[0.0; 5]),
+            ],
+            spread: vec![],
+            drift: vec![],
+        };
+        let s = control_summary(&v);
+        assert!(
+            s.contains("of its 2 cells, the verdict reads fails on 1, holds on 1 and decides nothing on 0"),
+            "{s}"
+        );
+        assert!(s.contains("does where the error stalls (flat / ddpg)"), "{s}");
+        assert!(s.contains("Where it holds (fast / bc3-k5)"), "{s}");
+        let none = Verdicts {
+            convergence: vec![v.convergence[2].clone()],
+            ..v
+        };
+        assert_eq!(control_summary(&none), "", "no control, no line");
+    }
 }
