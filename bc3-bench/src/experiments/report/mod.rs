@@ -104,12 +104,18 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let sweeps = section::sweeps_dir(&args.results);
     let mut across = Vec::new();
     let mut all_runs = Vec::new();
+    // The theory sections' spans of `md`, whose verdicts are counted from their files.
+    let mut theory_spans = Vec::new();
+    let mut census = Census::default();
     for dir in &experiments {
         let name = dir
             .file_name()
             .map_or_else(|| "experiment".into(), |n| n.to_string_lossy().into_owned());
         if dir.join("verdicts.json").is_file() {
+            let start = md.len();
             theory_section(&mut md, dir, &page_dir)?;
+            theory_spans.push(start..md.len());
+            census += Census::of_theory(&dir.join("verdicts.json"))?;
             continue;
         }
         let runs = find_runs(std::slice::from_ref(dir))?;
@@ -127,8 +133,15 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     ablation_section(&mut md, &all_runs);
     tasks::tasks_section(&mut md, &all_runs, &fig_dir, &page_dir)?;
     // The census goes first, after the header: it is about everything below it.
-    let census = Census::of(&md[header_len..]).paragraph();
-    md.insert_str(header_len, &census);
+    let mut rest = String::new();
+    let mut from = header_len;
+    for span in &theory_spans {
+        rest.push_str(&md[from..span.start]);
+        from = span.end;
+    }
+    rest.push_str(&md[from..]);
+    census += Census::of(&rest);
+    md.insert_str(header_len, &census.paragraph());
     write_atomic(&args.out, md.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())
