@@ -14,6 +14,7 @@
 //! - [`bias`]: the estimation-bias experiment; [`events`]: typed events and [`EventSink`];
 //!   [`rollout`]: evaluation episodes and recorded rollouts;
 //! - [`theory`]: the paper's theorems on finite MDPs (tabular agents on the same [`bc3_core::Aggregate`] rules);
+//! - [`step_hook`]: a per-step hook with the agent lent to it ([`StepHook`], SB3's callbacks);
 //! - [`trainer`]: the ONE off-policy loop ([`train`]).
 
 pub mod actor_critic;
@@ -28,6 +29,7 @@ pub mod events;
 pub(crate) mod noise;
 pub mod provenance;
 pub mod rollout;
+pub mod step_hook;
 pub mod stochastic;
 pub mod theory;
 pub mod trainer;
@@ -49,5 +51,6 @@ pub use deterministic::{Deterministic, DeterministicActorCritic};
 pub use events::{Event, EventSink, Fanout, MemorySink, Rollout};
 pub use provenance::{BuildInfo, Provenance};
 pub use rollout::{evaluate, record_rollout};
+pub use step_hook::{HookControl, StepHook, StepInfo};
 pub use stochastic::{Stochastic, StochasticActorCritic};
 pub use trainer::{TrainError, TrainSummary, Trainer, train};

@@ -19,6 +19,7 @@ use crate::config::TrainerConfig;
 use crate::events::{Event, EventSink};
 use crate::provenance::{BuildInfo, Provenance};
 use crate::rollout::{evaluate, record_rollout};
+use crate::step_hook::{HookControl, StepHook, StepInfo};
 
 /// Why training stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -76,6 +77,23 @@ pub enum TrainError {
         /// The checkpoint just written.
         checkpoint: std::path::PathBuf,
     },
+    /// The step hook asked to stop ([`HookControl::Stop`]): the run stopped after that env
+    /// step, before its updates, and wrote a checkpoint.
+    #[error("stopped at env step {step} by the step hook; checkpoint written to {}", checkpoint.display())]
+    StoppedByHook {
+        /// Env steps done.
+        step: u64,
+        /// The checkpoint just written.
+        checkpoint: std::path::PathBuf,
+    },
+    /// The step hook failed: training ended at once, with no new checkpoint.
+    #[error("the step hook failed at env step {step}: {message}")]
+    Hook {
+        /// Env step.
+        step: u64,
+        /// The hook's error.
+        message: String,
+    },
 }
 
 fn describe_last_good(last_good: &Option<(u64, std::path::PathBuf)>) -> String {
@@ -115,6 +133,10 @@ pub struct Trainer<'a> {
     env_factory: Option<Box<EnvFactory<'a>>>,
     /// Set from outside (a signal handler) to stop at the next step boundary.
     stop: Option<Arc<AtomicBool>>,
+    /// Sees every env step with the agent lent to it (see [`Trainer::set_step_hook`]).
+    hook: Option<Box<dyn StepHook + 'a>>,
+    /// The hook asked to stop.
+    hook_stopped: bool,
     /// Resolve the updates' scalars every this many updates (see [`Trainer::set_metrics_every`]).
     metrics_every: u64,
     /// The build recorded in each checkpoint's [`Provenance`] (see [`Trainer::set_build`]).
@@ -162,6 +184,8 @@ impl<'a> Trainer<'a> {
             build: BuildInfo::unknown(),
             env_factory: None,
             stop: None,
+            hook: None,
+            hook_stopped: false,
             metrics_every: 1,
             earlier_parts: Vec::new(),
             part_start: (Instant::now(), 0),
@@ -211,6 +235,8 @@ impl<'a> Trainer<'a> {
             build: BuildInfo::unknown(),
             env_factory: None,
             stop: None,
+            hook: None,
+            hook_stopped: false,
             metrics_every: 1,
             earlier_parts: checkpoint.parts,
             part_start: (Instant::now(), step),
@@ -238,8 +264,13 @@ impl<'a> Trainer<'a> {
         self.stop = Some(flag);
     }
 
+    /// Calls `hook` after every env step (SB3's callbacks go through it); it can stop the run.
+    pub fn set_step_hook(&mut self, hook: Box<dyn StepHook + 'a>) {
+        self.hook = Some(hook);
+    }
+
     fn stop_requested(&self) -> bool {
-        self.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
+        self.hook_stopped || self.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
     }
 
     /// Gives the trainer a way to make copies of its env (same task, any seed): the bias
@@ -370,6 +401,12 @@ impl<'a> Trainer<'a> {
                 last_good: self.last_checkpoint.clone(),
             })?;
             self.save_with_outputs(path, outputs)?;
+            if self.hook_stopped {
+                return Err(TrainError::StoppedByHook {
+                    step: self.state.step,
+                    checkpoint: path.to_owned(),
+                });
+            }
             if self.stop_requested() {
                 return Err(TrainError::Interrupted {
                     step: self.state.step,
@@ -386,6 +423,10 @@ impl<'a> Trainer<'a> {
         let until = until.min(self.config.total_steps);
         while self.state.step < until && !self.stop_requested() {
             self.collect(sink)?;
+            if self.hook_stopped {
+                // As SB3's `on_step` returning False: no updates for the step that stopped it.
+                break;
+            }
             let step = self.state.step;
             if step > self.config.learning_starts {
                 self.learn(step, sink)?;
@@ -430,8 +471,12 @@ impl<'a> Trainer<'a> {
         self.state.episode_len += 1;
         self.state.step += 1;
         if !s.done() {
-            self.state.obs = s.obs;
-            return Ok(());
+            if self.hook.is_none() {
+                self.state.obs = s.obs;
+                return Ok(());
+            }
+            self.state.obs.clone_from(&s.obs);
+            return self.call_hook(&action, &s, None);
         }
         let (step, ret, len) = (self.state.step, self.state.episode_return, self.state.episode_len);
         timed(Phase::Sinks, || sink.emit(&Event::Episode { step, ret, len }));
@@ -441,7 +486,34 @@ impl<'a> Trainer<'a> {
         let reset = seeding::derive(self.config.seed, Stream::TrainReset, self.state.episodes);
         self.state.obs = timed(Phase::EnvStep, || self.env.reset(Some(reset)));
         self.state.episodes += 1;
-        Ok(())
+        self.call_hook(&action, &s, Some((ret, len)))
+    }
+
+    /// Shows the step just taken to the hook, if any, lending it the agent.
+    fn call_hook(&mut self, action: &[f32], s: &bc3_core::Step, episode: Option<(f64, u32)>) -> Result<(), TrainError> {
+        let Some(hook) = self.hook.as_mut() else {
+            return Ok(());
+        };
+        let info = StepInfo {
+            step: self.state.step,
+            action,
+            reward: s.reward,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            next_obs: &s.obs,
+            obs: &self.state.obs,
+            episode,
+            info: &s.info,
+        };
+        let step = info.step;
+        match timed(Phase::Sinks, || hook.after_step(&info, &mut *self.agent)) {
+            Ok(HookControl::Continue) => Ok(()),
+            Ok(HookControl::Stop) => {
+                self.hook_stopped = true;
+                Ok(())
+            }
+            Err(message) => Err(TrainError::Hook { step, message }),
+        }
     }
 
     /// `gradient_steps` updates; every `metrics_every`-th one's scalars are read, checked for

@@ -10,8 +10,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
 use bc3_agents::{
-    Agent, Checkpoint, ComputePart, EventSink, Fanout, Provenance, RunConfig, RunPart, TrainError, TrainSummary,
-    Trainer,
+    Agent, Checkpoint, ComputePart, EventSink, Fanout, Provenance, RunConfig, RunPart, StepHook, TrainError,
+    TrainSummary, Trainer,
 };
 use bc3_core::{Env, write_atomic};
 
@@ -85,6 +85,8 @@ pub struct SessionOptions {
     pub env_factory: Option<EnvFactory>,
     /// Receives the session's warnings (a resume on another build); `None`: stderr.
     pub warn: Option<WarningSink>,
+    /// Sees every env step with the agent lent to it, and may stop the run (SB3's callbacks).
+    pub step_hook: Option<Box<dyn StepHook>>,
 }
 
 /// What a finished invocation left in the run directory.
@@ -96,6 +98,9 @@ pub struct SessionOutcome {
     pub final_eval: Option<f64>,
     /// The Rerun recording written, unless Rerun was off.
     pub recording: Option<PathBuf>,
+    /// The step hook stopped the run before `total_steps` (its checkpoint and `summary.json`
+    /// are written; the run continues from there).
+    pub stopped_by_hook: bool,
 }
 
 /// Trains `agent` on `env` in `run_dir` (whose `config.toml` is `run`) up to
@@ -150,6 +155,9 @@ pub fn train_session(
     if let Some(factory) = options.env_factory {
         trainer.set_env_factory(factory);
     }
+    if let Some(hook) = options.step_hook {
+        trainer.set_step_hook(hook);
+    }
     let recording = run_dir
         .path()
         .file_name()
@@ -183,7 +191,11 @@ pub fn train_session(
         ))
         .into());
     }
-    result?;
+    // A hook's stop ends this invocation as a finished one would (SB3's `learn` returns).
+    let stopped_by_hook = matches!(result, Err(TrainError::StoppedByHook { .. }));
+    if !stopped_by_hook {
+        result?;
+    }
     let summary = trainer.summary();
     let final_eval = write_summary(
         run_dir,
@@ -202,6 +214,7 @@ pub fn train_session(
         summary,
         final_eval,
         recording: recorded,
+        stopped_by_hook,
     })
 }
 

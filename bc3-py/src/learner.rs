@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use bc3_agents::{Agent, AgentBuilder, Checkpoint, Provenance, RunConfig};
+use bc3_agents::{Agent, AgentBuilder, Checkpoint, HookControl, Provenance, RunConfig};
 use bc3_bench::session::{
     RerunMode, RunDir, RunLock, SessionOptions, Stopped, panic_message, this_build, train_session, with_threads,
 };
@@ -25,8 +25,9 @@ use pyo3::exceptions::{PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::callback_hook::{CallbackHook, Exchange, Lent, StepRecord};
 use crate::model_file::SavedModel;
-use crate::py_env::{ErrorSlot, PyEnv};
+use crate::py_env::{ErrorSlot, InfoSlot, PyEnv};
 
 /// Where a learner's transitions come from.
 enum EnvSource {
@@ -84,6 +85,69 @@ fn warn(py: Python<'_>, message: &str) -> PyResult<()> {
 #[pyclass(module = "bc3._bc3")]
 pub struct Learner {
     state: Mutex<LearnerState>,
+    /// The training agent while a `learn`'s callback runs (the state is locked by that `learn`).
+    borrowed: Mutex<Option<Borrowed>>,
+}
+
+/// What a callback's calls reach while `learn` holds the state: the lent agent and copies of
+/// what `save` and `predict` need.
+struct Borrowed {
+    lent: Lent,
+    run: RunConfig,
+    obs_dim: usize,
+    action_space: BoxSpace,
+}
+
+/// The learner's state, or the agent lent to a running callback.
+enum Access<'l> {
+    /// No `learn` runs: the state itself.
+    Own(MutexGuard<'l, LearnerState>),
+    /// A `learn`'s callback runs: the lent agent (the guard holds `Some`).
+    Lent(MutexGuard<'l, Option<Borrowed>>),
+}
+
+impl Access<'_> {
+    fn borrowed(&mut self) -> &mut Borrowed {
+        match self {
+            Access::Lent(guard) => guard.as_mut().expect("Access::Lent holds Some"),
+            Access::Own(_) => unreachable!("borrowed() on Access::Own"),
+        }
+    }
+
+    fn agent(&mut self) -> &mut dyn Agent {
+        match self {
+            Access::Own(state) => state.agent.as_mut(),
+            Access::Lent(_) => self.borrowed().lent.agent(),
+        }
+    }
+
+    fn steps(&mut self) -> u64 {
+        match self {
+            Access::Own(state) => state.steps,
+            Access::Lent(_) => self.borrowed().lent.step,
+        }
+    }
+
+    fn obs_dim(&mut self) -> usize {
+        match self {
+            Access::Own(state) => state.obs_dim,
+            Access::Lent(_) => self.borrowed().obs_dim,
+        }
+    }
+
+    fn action_space(&mut self) -> BoxSpace {
+        match self {
+            Access::Own(state) => state.action_space.clone(),
+            Access::Lent(_) => self.borrowed().action_space.clone(),
+        }
+    }
+
+    fn run(&mut self) -> RunConfig {
+        match self {
+            Access::Own(state) => state.run.clone(),
+            Access::Lent(_) => self.borrowed().run.clone(),
+        }
+    }
 }
 
 /// A Python `ValueError` from any displayable error.
@@ -109,6 +173,22 @@ impl Learner {
             )),
         }
     }
+
+    /// [`Learner::lock`], or while a `learn`'s callback runs, the agent it lends (from any
+    /// Python thread; a second caller meanwhile gets the busy error, never a second borrow).
+    fn access(&self) -> PyResult<Access<'_>> {
+        match self.state.try_lock() {
+            Ok(guard) => Ok(Access::Own(guard)),
+            Err(std::sync::TryLockError::Poisoned(p)) => Ok(Access::Own(p.into_inner())),
+            Err(std::sync::TryLockError::WouldBlock) => match self.borrowed.try_lock() {
+                Ok(guard) if guard.is_some() => Ok(Access::Lent(guard)),
+                _ => Err(PyRuntimeError::new_err(
+                    "this agent is busy in another thread (learn is running; only its callback may \
+                     use it meanwhile): call it again after learn returns",
+                )),
+            },
+        }
+    }
 }
 
 /// The env's dimensions and id, checking a Python env's spaces.
@@ -128,6 +208,32 @@ fn dimensions(source: &EnvSource, run: &RunConfig) -> PyResult<(usize, BoxSpace,
         }
         EnvSource::Detached => Err(PyValueError::new_err("no env")),
     })
+}
+
+/// Runs `callback` on one step record (see [`Learner::learn`]): its truthiness, or its exception.
+fn call_callback(py: Python<'_>, callback: &Py<PyAny>, record: &StepRecord, infos: &InfoSlot) -> PyResult<bool> {
+    let info = match infos.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        Some(info) => info.into_bound(py),
+        None => {
+            let dict = PyDict::new(py);
+            for (name, value) in &record.info {
+                dict.set_item(name, value)?;
+            }
+            dict.into_any()
+        }
+    };
+    let args = (
+        record.step,
+        PyArray1::from_slice(py, &record.action),
+        record.reward,
+        record.terminated,
+        record.truncated,
+        PyArray1::from_slice(py, &record.next_obs),
+        PyArray1::from_slice(py, &record.obs),
+        record.episode,
+        info,
+    );
+    callback.bind(py).call1(args)?.is_truthy()
 }
 
 fn native_options(assets: &Path) -> EnvOptions {
@@ -206,18 +312,26 @@ impl Learner {
                 steps,
                 saved_by: None,
             }),
+            borrowed: Mutex::new(None),
         })
     }
 
     /// Trains until the run has `total_steps` env steps (a run directory holding a checkpoint
     /// continues from it). Returns `{steps, updates, final_eval, run_dir}`.
-    #[pyo3(signature = (total_steps, progress_bar=true, rerun="save"))]
+    ///
+    /// `callback(step, action, reward, terminated, truncated, next_obs, obs, episode, info)`,
+    /// if given, runs on this thread after every env step while training waits (`episode` is
+    /// `(return, length)` at an episode end, else `None`; `info` the env's dict); the agent's
+    /// methods work from inside it. A false return stops training there (`stopped_by_callback`
+    /// in the result), an exception stops it and is raised, the last checkpoint left as it was.
+    #[pyo3(signature = (total_steps, progress_bar=true, rerun="save", callback=None))]
     fn learn<'py>(
         &self,
         py: Python<'py>,
         total_steps: u64,
         progress_bar: bool,
         rerun: &str,
+        callback: Option<Py<PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let mut guard = self.lock()?;
         let state = &mut *guard;
@@ -243,6 +357,8 @@ impl Learner {
         }
         let device = device_by_name(&state.device).map_err(value_error)?;
         let errors = ErrorSlot::default();
+        let infos = InfoSlot::default();
+        let exchange = callback.as_ref().map(|_| Arc::new(Exchange::default()));
         let (mut env, mut eval_env): (Box<dyn Env>, Box<dyn Env>) = match &state.source {
             EnvSource::Native { assets } => {
                 let options = native_options(assets);
@@ -251,10 +367,13 @@ impl Learner {
                     make(&run.env, &options).map_err(value_error)?,
                 )
             }
-            EnvSource::Python { env, eval_env } => (
-                Box::new(PyEnv::new(env.bind(py), errors.clone())?),
-                Box::new(PyEnv::new(eval_env.bind(py), errors.clone())?),
-            ),
+            EnvSource::Python { env, eval_env } => {
+                let mut env = PyEnv::new(env.bind(py), errors.clone())?;
+                if callback.is_some() {
+                    env.keep_infos(Arc::clone(&infos));
+                }
+                (Box::new(env), Box::new(PyEnv::new(eval_env.bind(py), errors.clone())?))
+            }
             EnvSource::Detached => {
                 return Err(PyValueError::new_err(
                     "this agent was loaded without an env: pass env= to bc3.Agent.load to train it",
@@ -282,7 +401,19 @@ impl Learner {
             warn: Some(Box::new(move |w| {
                 sink.lock().unwrap_or_else(|p| p.into_inner()).push(w)
             })),
+            step_hook: exchange
+                .as_ref()
+                .map(|e| Box::new(CallbackHook::new(Arc::clone(e))) as Box<dyn bc3_agents::StepHook>),
         };
+        // What a callback's calls see while this learn holds the state.
+        let lend = |lent: Lent| Borrowed {
+            lent,
+            run: run.clone(),
+            obs_dim: state.obs_dim,
+            action_space: state.action_space.clone(),
+        };
+        // The callback's own exception, raised in place of the trainer's error.
+        let mut callback_error: Option<PyErr> = None;
         let threads = state.threads;
         let agent = state.agent.as_mut();
         let (outcome, signal) = std::thread::scope(|scope| {
@@ -310,7 +441,31 @@ impl Learner {
                 }
             };
             while !worker.is_finished() {
-                py.detach(|| std::thread::sleep(Duration::from_millis(20)));
+                let poll = Duration::from_millis(20);
+                let request = match &exchange {
+                    Some(exchange) => py.detach(|| exchange.next_request(poll)),
+                    None => {
+                        py.detach(|| std::thread::sleep(poll));
+                        None
+                    }
+                };
+                if let (Some((record, lent)), Some(exchange), Some(callback)) = (request, &exchange, &callback) {
+                    let borrowed = lend(lent);
+                    py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = Some(borrowed));
+                    let answer = call_callback(py, callback, &record, &infos);
+                    // The lent agent is given back (waiting, detached, for a predict in flight
+                    // on another thread) before the training thread goes on.
+                    py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = None);
+                    exchange.answer(match answer {
+                        Ok(true) => Ok(HookControl::Continue),
+                        Ok(false) => Ok(HookControl::Stop),
+                        Err(e) => {
+                            let message = e.to_string();
+                            callback_error = Some(e);
+                            Err(format!("the callback raised {message}"))
+                        }
+                    });
+                }
                 issue_warnings(py, &mut signal);
                 if signal.is_none()
                     && let Err(e) = py.check_signals()
@@ -333,7 +488,12 @@ impl Learner {
         let outcome = match outcome {
             Ok(outcome) => outcome,
             Err(e) => {
-                // The env's own exception first (with its traceback), then a signal's.
+                // The callback's or the env's own exception first (with its traceback), then a
+                // signal's.
+                if let Some(err) = callback_error {
+                    state.steps = Checkpoint::load(&dir.checkpoint()).map_or(state.steps, |c| c.state.step);
+                    return Err(err);
+                }
                 if let Some(err) = errors.take() {
                     return Err(err);
                 }
@@ -366,6 +526,7 @@ impl Learner {
         out.set_item("evaluations", outcome.summary.evaluations.clone())?;
         out.set_item("run_dir", run_dir)?;
         out.set_item("recording", outcome.recording)?;
+        out.set_item("stopped_by_callback", outcome.stopped_by_hook)?;
         Ok(out)
     }
 
@@ -378,21 +539,22 @@ impl Learner {
         obs: PyReadonlyArray2<'py, f64>,
         deterministic: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let mut state = self.lock()?;
+        let mut access = self.access()?;
         let shape = obs.shape().to_vec();
-        if shape[1] != state.obs_dim {
+        let obs_dim = access.obs_dim();
+        if shape[1] != obs_dim {
             return Err(PyValueError::new_err(format!(
-                "predict: observations have {} values, the agent was trained on {}",
-                shape[1], state.obs_dim
+                "predict: observations have {} values, the agent was trained on {obs_dim}",
+                shape[1]
             )));
         }
         let rows: Vec<Vec<f64>> = obs.as_array().rows().into_iter().map(|r| r.to_vec()).collect();
         if let Some(v) = rows.iter().flatten().find(|v| !v.is_finite()) {
             return Err(PyValueError::new_err(format!("predict: the observation holds {v}")));
         }
-        let act_dim = state.action_space.dim();
+        let act_dim = access.action_space().dim();
         // The policy runs detached from the interpreter.
-        let agent = state.agent.as_mut();
+        let agent = access.agent();
         let actions: Vec<f32> = py.detach(|| rows.iter().flat_map(|row| agent.act(row, !deterministic)).collect());
         Ok(PyArray1::from_vec(py, actions).reshape([shape[0], act_dim])?.into_any())
     }
@@ -400,12 +562,12 @@ impl Learner {
     /// Writes the agent (config, spaces, weights, optimiser and RNG state; no replay buffer)
     /// to `path` atomically.
     fn save(&self, path: PathBuf) -> PyResult<()> {
-        let state = self.lock()?;
+        let mut access = self.access()?;
         SavedModel {
-            run: state.run.clone(),
-            obs_dim: state.obs_dim,
-            action_space: state.action_space.clone(),
-            agent: state.agent.save_state(),
+            run: access.run(),
+            obs_dim: access.obs_dim(),
+            action_space: access.action_space(),
+            agent: access.agent().save_state(),
             provenance: Provenance::current(&this_build()),
         }
         .save(&path)
@@ -467,13 +629,14 @@ impl Learner {
                 steps: 0,
                 saved_by: Some(model.provenance),
             }),
+            borrowed: Mutex::new(None),
         })
     }
 
     /// Env steps trained so far.
     #[getter]
     fn num_timesteps(&self) -> PyResult<u64> {
-        Ok(self.lock()?.steps)
+        Ok(self.access()?.steps())
     }
 
     /// The resolved run config, as TOML.
@@ -503,6 +666,6 @@ impl Learner {
     /// Gradient updates done.
     #[getter]
     fn updates(&self) -> PyResult<u64> {
-        Ok(self.lock()?.agent.updates())
+        Ok(self.access()?.agent().updates())
     }
 }

@@ -3,6 +3,7 @@
 //! trainer ([`py_env::PyEnv`]), and the agent with its run directory ([`learner::Learner`]).
 //! The Python side (`bc3.make`, `bc3.Agent`) holds the Gymnasium and SB3-style API on top.
 
+pub mod callback_hook;
 pub mod config;
 pub mod learner;
 pub mod model_file;

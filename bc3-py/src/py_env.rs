@@ -51,7 +51,12 @@ pub struct PyEnv {
     /// Env steps taken, for the error messages.
     steps: u64,
     errors: ErrorSlot,
+    /// Receives each step's `info` dict, for the callbacks' `locals["infos"]` (`None`: dropped).
+    infos: Option<InfoSlot>,
 }
+
+/// The last step's `info` dict of a Python env, shared with the callback hook.
+pub type InfoSlot = Arc<Mutex<Option<Py<PyAny>>>>;
 
 impl PyEnv {
     /// Wraps `env` after checking its spaces (1-D bounded `Box` actions, 1-D `Box`
@@ -77,7 +82,13 @@ impl PyEnv {
             act_f64,
             steps: 0,
             errors,
+            infos: None,
         })
+    }
+
+    /// Keeps each step's `info` dict in `slot` from now on.
+    pub fn keep_infos(&mut self, slot: InfoSlot) {
+        self.infos = Some(slot);
     }
 
     /// Parks `err` and returns the [`EnvError`] the trainer stops on.
@@ -155,6 +166,9 @@ impl PyEnv {
                      divisions by zero or overflows)",
                     self.id
                 )));
+            }
+            if let Some(slot) = &self.infos {
+                *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(tuple.get_item(4)?.unbind());
             }
             Ok(Step {
                 obs,

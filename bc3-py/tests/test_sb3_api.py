@@ -188,8 +188,8 @@ def test_refused_env_device_and_methods(out):
         assert "device='cuda'" in str(e)
         assert not any((out / "sb3").iterdir()), "a refused model left its run directory"
     model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, **TINY)
-    with pytest.raises(NotImplementedError, match="callback"):
-        model.learn(10, callback=lambda *args: True)
+    with pytest.raises(TypeError, match="callback=42"):
+        model.learn(10, callback=42)
     for method in (model.get_parameters, lambda: model.set_parameters({})):
         with pytest.raises(NotImplementedError, match="parameters"):
             method()
@@ -259,7 +259,8 @@ def test_set_env_requires_the_same_spaces(out):
     before = model.predict(np.zeros(3), deterministic=True)[0]
     env = gymnasium.make("Pendulum-v1")
     model.set_env(env)  # before training: the same weights on the new env
-    assert model.get_env() is env
+    given = model.get_env()  # a DummyVecEnv over it where SB3 is loaded, as SB3's get_env
+    assert (given.envs[0] if hasattr(given, "envs") else given) is env
     assert np.array_equal(model.predict(np.zeros(3), deterministic=True)[0], before)
     model.learn(150)
     model.set_env(gymnasium.make("Pendulum-v1"))  # after: the run continues from its checkpoint

@@ -110,6 +110,7 @@ fn run_in_pool(args: &TrainArgs) -> Result<()> {
             make(&env_id, &EnvOptions::default()).map_err(|e| e.to_string())
         })),
         warn: None,
+        step_hook: None,
     };
     let outcome = train_session(&run_dir, &run, agent.as_mut(), env.as_mut(), eval_env.as_mut(), options)?;
     let final_eval = outcome

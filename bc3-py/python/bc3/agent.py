@@ -112,7 +112,7 @@ class Agent:
             self._learner = _bc3.Learner(config, str(run_dir), env=env, eval_env=eval_env,
                                          device=device, threads=threads)
 
-    def learn(self, total_timesteps, progress_bar=True, rerun="save"):
+    def learn(self, total_timesteps, progress_bar=True, rerun="save", step_callback=None):
         """Trains until the run has `total_timesteps` env steps (continuing from the run
         directory's checkpoint where there is one) and returns the agent.
 
@@ -120,6 +120,10 @@ class Agent:
         SIGTERM (a cluster's preemption) does the same and exits with status 75, as
         `bc3-bench train` does. `learn` again on the same run directory resumes.
         `rerun`: "save" (run.rrd), "spawn", "connect[=URL]" or "off".
+        `step_callback(step, action, reward, terminated, truncated, next_obs, obs, episode,
+        info)` runs on this thread after every env step while the trainer waits (this agent's
+        `predict`, `save` and `num_timesteps` work inside it); a false return stops training
+        there, its exception stops it and propagates (SB3's callbacks go through it: bc3.SAC).
         """
         previous = None
         if threading.current_thread() is threading.main_thread():
@@ -128,7 +132,7 @@ class Agent:
 
             previous = signal.signal(signal.SIGTERM, on_sigterm)
         try:
-            self.last_learn = self._learner.learn(int(total_timesteps), progress_bar, rerun)
+            self.last_learn = self._learner.learn(int(total_timesteps), progress_bar, rerun, step_callback)
         except _Terminated:
             print(f"bc3: stopped by SIGTERM; checkpoint in {self.run_dir}/checkpoints; "
                   "learn() on the same run directory resumes", file=sys.stderr)

@@ -17,6 +17,7 @@ never starts from another's checkpoint; `bc3_out=None` uses a temporary director
 the model.
 """
 
+import collections
 import contextlib
 import csv
 import inspect
@@ -31,9 +32,10 @@ import weakref
 
 import numpy as np
 
-from . import _bc3, tensorboard
+from . import _bc3, callbacks, tensorboard
 from ._runtime import assets_dir
 from .agent import MODEL_SUFFIX, Agent, _env_id, _toml_value
+from .logger import Logger
 from .sb3_arguments import (
     _REPLAY_ARGUMENTS,
     _TAIL_ARGUMENTS,
@@ -72,12 +74,15 @@ def _sb3_table(values):
     indented; floats as `%-8.3g`."""
     rows, tag = [], None
     for key in sorted(values):
-        group, name = key.split("/", 1)
-        if group != tag:
+        group, slash, name = key.partition("/")
+        if not slash:
+            group, name = "", key
+        if group != tag and group:
             rows.append((group + "/", ""))
-            tag = group
+        tag = group
         value = values[key]
-        rows.append(("   " + name, f"{value:<8.3g}" if isinstance(value, float) else str(value)))
+        rows.append((("   " if group else "") + name,
+                     f"{value:<8.3g}" if isinstance(value, float) else str(value)))
     key_width = max(len(k) for k, _ in rows)
     value_width = max(len(v) for _, v in rows)
     dashes = "-" * (key_width + value_width + 7)
@@ -103,6 +108,57 @@ class _Policy:
     def predict(self, observation, state=None, episode_start=None, deterministic=False):
         """The model's `predict`."""
         return self._model.predict(observation, state, episode_start, deterministic)
+
+
+class _StepDriver:
+    """Calls an SB3 callback at every env step bc3's trainer shows (`Learner.learn`'s
+    `callback`): the step as a rollout of one (`train_freq=1`), with SB3's `locals`, the
+    episode statistics (`ep_info_buffer`) kept as SB3's `_update_info_buffer` keeps them."""
+
+    def __init__(self, model, callback, total_timesteps, log_interval, tb_log_name):
+        self.model, self.callback = model, callback
+        self.began = time.monotonic()
+        space = model.action_space
+        self._low, self._high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+        self._obs_dtype = getattr(model.observation_space, "dtype", np.float64)
+        self.locals = {"self": model, "total_timesteps": total_timesteps, "callback": callback,
+                       "log_interval": log_interval, "tb_log_name": tb_log_name,
+                       "train_freq": model.train_freq,
+                       "action_noise": getattr(model, "action_noise", None),
+                       "learning_starts": model.learning_starts, "replay_buffer": None,
+                       "num_collected_steps": 0, "num_collected_episodes": 0,
+                       "continue_training": True}
+
+    def __call__(self, step, action, reward, terminated, truncated, next_obs, obs, episode, info):
+        callback, model = self.callback, self.model
+        callback.on_rollout_start()
+        done = bool(terminated or truncated)
+        info = dict(info)
+        if done:
+            info["terminal_observation"] = np.asarray(next_obs, dtype=self._obs_dtype)
+            info["TimeLimit.truncated"] = bool(truncated and not terminated)
+            if episode is not None:
+                info["episode"] = {"r": float(episode[0]), "l": int(episode[1]),
+                                   "t": round(time.monotonic() - self.began, 6)}
+        actions = np.asarray(action, dtype=np.float32)[None]
+        self.locals.update(
+            new_obs=np.asarray(obs, dtype=self._obs_dtype)[None], actions=actions,
+            buffer_actions=(2.0 * (actions - self._low) / (self._high - self._low) - 1.0).astype(np.float32),
+            rewards=np.array([reward], dtype=np.float32), dones=np.array([done]), infos=[info],
+            num_collected_steps=1, num_collected_episodes=0)
+        callback.update_locals(self.locals)
+        if not callback.on_step():
+            self.locals["continue_training"] = False
+            return False
+        if done:
+            if "episode" in info:
+                model.ep_info_buffer.append(info["episode"])
+            if "is_success" in info:
+                model.ep_success_buffer.append(info["is_success"])
+            model._episode_num += 1
+            self.locals["num_collected_episodes"] = 1
+        callback.on_rollout_end()
+        return True
 
 
 class _OffPolicyAlgorithm:
@@ -287,31 +343,67 @@ class _OffPolicyAlgorithm:
         """Trains `total_timesteps` more env steps, as SB3's `learn` (bc3's trainer continues
         its own run: the replay buffer and the optimisers carry over). `reset_num_timesteps`
         restarts the `num_timesteps` counter (and the episode statistics) from 0, as SB3's does;
-        bc3's warm-up is not repeated. With `tensorboard_log`, SB3's TensorBoard scalars are
-        written while it trains (bc3.tensorboard), every `log_interval` episodes, in
-        `<tensorboard_log>/<tb_log_name>_<N>` (`tb_log_name` defaults to the class name, as
-        SB3's). With verbose >= 1 and `log_interval` not None, SB3's table is printed when
+        bc3's warm-up is not repeated. `callback`: an SB3 callback (SB3's own classes, a
+        subclass of its or bc3's `BaseCallback`), a list of them, or a function
+        `f(locals, globals) -> bool`, called as SB3 calls them (bc3.callbacks says how). With
+        `tensorboard_log`, SB3's TensorBoard scalars are written while it trains
+        (bc3.tensorboard), every `log_interval` episodes, in `<tensorboard_log>/<tb_log_name>_<N>`
+        (`tb_log_name` defaults to the class name, as SB3's), with what callbacks record on
+        `self.logger`. With verbose >= 1 and `log_interval` not None, SB3's table is printed when
         learn ends (bc3's trainer runs in Rust: no table every `log_interval` episodes)."""
-        if callback is not None:
-            raise NotImplementedError(
-                "callback: bc3's trainer runs in Rust without the interpreter between steps, so "
-                "SB3 callbacks are not supported yet (they need a Rust hook); call learn() in "
-                "chunks and evaluate between them")
         agent = self._require_agent()
         if self.env is None:
             raise ValueError(f"learn: this model was loaded without an env: pass env= to "
                              f"{type(self).__name__}.load, or call set_env(env)")
+        callback = callbacks.resolve_callback(callback)
         start = agent.num_timesteps
         if reset_num_timesteps:
             self._timesteps_base = start
+        if reset_num_timesteps or getattr(self, "ep_info_buffer", None) is None:
+            self.ep_info_buffer = collections.deque(maxlen=self._stats_window_size)
+            self.ep_success_buffer = collections.deque(maxlen=self._stats_window_size)
+            self._episode_num = 0
+        total = int(total_timesteps)
+        self._total_timesteps = total + self.num_timesteps
         began = time.monotonic()
         name = type(self).__name__ if tb_log_name is None else str(tb_log_name)
-        with self._tensorboard_log(name, reset_num_timesteps, log_interval, start):
-            if int(total_timesteps) > 0:
-                agent.learn(start + int(total_timesteps), progress_bar=bool(progress_bar), rerun="off")
+        with self._tensorboard_log(name, reset_num_timesteps, log_interval, start) as board:
+            if not self._custom_logger:
+                self._logger = Logger(stdout=self.verbose >= 1, tensorboard=board, table=_sb3_table,
+                                      folder=None if board is None else str(board.log_dir))
+            driver = None
+            if callback is not None:
+                callback.init_callback(self)
+                driver = _StepDriver(self, callback, self._total_timesteps, log_interval, name)
+                callback.on_training_start(driver.locals, globals())
+            if total > 0:
+                agent.learn(start + total, progress_bar=bool(progress_bar), rerun="off",
+                            step_callback=driver)
+            if callback is not None:
+                callback.on_training_end()
         if self.verbose >= 1 and log_interval is not None:
             print(_sb3_table(self._logged_values(time.monotonic() - began, agent.num_timesteps - start)))
         return self
+
+    @property
+    def logger(self):
+        """SB3's `model.logger`: what callbacks `record` and `dump` (bc3.logger), or the logger
+        `set_logger` gave."""
+        if getattr(self, "_logger", None) is None:
+            self._logger = Logger(stdout=self.verbose >= 1, table=_sb3_table)
+        return self._logger
+
+    def set_logger(self, logger):
+        """Uses `logger` (SB3's `Logger`, from `stable_baselines3.common.logger.configure`, or
+        anything with `record` and `dump`) from now on, as SB3's `set_logger`."""
+        self._logger = logger
+        self._custom_logger = True
+
+    _custom_logger = False
+
+    def get_vec_normalize_env(self):
+        """None: bc3 trains on the env as given, with no VecNormalize (SB3's EvalCallback asks)."""
+        return None
 
     def _tensorboard_log(self, tb_log_name, reset_num_timesteps, log_interval, start):
         """The TensorBoard writer of a learn beginning at run step `start` (a context that
@@ -431,9 +523,19 @@ class _OffPolicyAlgorithm:
         return self._native_id or _env_id(self.env)
 
     def get_env(self):
-        """The env the model trains on: the Gymnasium env itself (SB3 gives a VecEnv), or
-        None for a model loaded without one."""
-        return self.env
+        """The env the model trains on: where Stable-Baselines3 is loaded (its callbacks, its
+        `evaluate_policy`), a `DummyVecEnv` over that env object, as SB3's `get_env` gives
+        (its callbacks read `training_env.num_envs`); else the Gymnasium env itself. None for a
+        model loaded without an env."""
+        if self.env is None:
+            return None
+        vec_env = sys.modules.get("stable_baselines3.common.vec_env")
+        if vec_env is None:
+            return self.env
+        view = getattr(self, "_vec_env_view", None)
+        if view is None or view.envs[0] is not self.env:
+            view = self._vec_env_view = vec_env.DummyVecEnv([lambda: self.env])
+        return view
 
     def set_env(self, env, force_reset=True):
         """Trains on `env` from the next `learn` (SB3's `set_env`): the same spaces are required

@@ -137,6 +137,7 @@ class TensorBoardLog:
         self._latest_update_step = -1    # the largest step in metrics.csv read
         self._writer = self._thread = self._began = self._error = None
         self._stopping = threading.Event()
+        self._writing = threading.Lock()  # the tailing thread and a callback's logger both write
 
     def __enter__(self):
         self.start()
@@ -230,5 +231,11 @@ class TensorBoardLog:
         values = {"time/fps": fps, **rollout_values(list(self._window))}  # not SB3's excluded ones
         if self._update is not None:
             values.update(self._train_values(self._update))
-        for key in sorted(values):
-            self._writer.add_scalar(key, values[key], num_timesteps)
+        self.add_scalars(values, num_timesteps)
+
+    def add_scalars(self, values, num_timesteps):
+        """Writes `values` (tag -> number) at `num_timesteps` (SB3's steps), from either thread
+        (the tailing one, or a callback's `logger.dump` on the thread that called `learn`)."""
+        with self._writing:
+            for key in sorted(values):
+                self._writer.add_scalar(key, values[key], num_timesteps)

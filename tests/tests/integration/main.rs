@@ -20,4 +20,5 @@ mod reset_noise;
 mod resume;
 mod seed_independence;
 mod snapshot_restore;
+mod step_hook;
 mod update_flops;
