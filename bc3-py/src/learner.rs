@@ -21,7 +21,7 @@ use bc3_bench::session::{
 use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyUserWarning, PyValueError};
+use pyo3::exceptions::{PyException, PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -183,8 +183,8 @@ impl Learner {
             Err(std::sync::TryLockError::WouldBlock) => match self.borrowed.try_lock() {
                 Ok(guard) if guard.is_some() => Ok(Access::Lent(guard)),
                 _ => Err(PyRuntimeError::new_err(
-                    "this agent is busy in another thread (learn is running; only its callback may \
-                     use it meanwhile): call it again after learn returns",
+                    "this agent is busy in another thread (learn is running, or another call uses \
+                     the agent its callback lends): call it again after learn returns",
                 )),
             },
         }
@@ -323,7 +323,9 @@ impl Learner {
     /// if given, runs on this thread after every env step while training waits (`episode` is
     /// `(return, length)` at an episode end, else `None`; `info` the env's dict); the agent's
     /// methods work from inside it. A false return stops training there (`stopped_by_callback`
-    /// in the result), an exception stops it and is raised, the last checkpoint left as it was.
+    /// in the result), an exception stops it and is raised, the last checkpoint left as it was;
+    /// a signal's exception (KeyboardInterrupt) from inside it stops with a checkpoint first,
+    /// as Ctrl-C between callbacks does.
     #[pyo3(signature = (total_steps, progress_bar=true, rerun="save", callback=None))]
     fn learn<'py>(
         &self,
@@ -450,21 +452,50 @@ impl Learner {
                     }
                 };
                 if let (Some((record, lent)), Some(exchange), Some(callback)) = (request, &exchange, &callback) {
-                    let borrowed = lend(lent);
-                    py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = Some(borrowed));
-                    let answer = call_callback(py, callback, &record, &infos);
-                    // The lent agent is given back (waiting, detached, for a predict in flight
-                    // on another thread) before the training thread goes on.
-                    py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = None);
-                    exchange.answer(match answer {
-                        Ok(true) => Ok(HookControl::Continue),
-                        Ok(false) => Ok(HookControl::Stop),
-                        Err(e) => {
-                            let message = e.to_string();
-                            callback_error = Some(e);
-                            Err(format!("the callback raised {message}"))
+                    // A signal that came since the last poll stops the run at this step, with
+                    // its checkpoint, as without callbacks; the callback does not run then.
+                    if signal.is_none()
+                        && let Err(e) = py.check_signals()
+                    {
+                        stop.store(true, Ordering::SeqCst);
+                        signal = Some(e);
+                    }
+                    let answer = if signal.is_some() {
+                        Ok(HookControl::Continue)
+                    } else {
+                        let borrowed = lend(lent);
+                        py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = Some(borrowed));
+                        // A panic in the callback's calls (PyO3 resumes it here) must not leave
+                        // the training thread waiting: it is caught, answered, and raised.
+                        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                            call_callback(py, callback, &record, &infos)
+                        }));
+                        // The lent agent is given back (waiting, detached, for a predict in
+                        // flight on another thread) before the training thread goes on.
+                        py.detach(|| *self.borrowed.lock().unwrap_or_else(|p| p.into_inner()) = None);
+                        match result {
+                            Ok(Ok(true)) => Ok(HookControl::Continue),
+                            Ok(Ok(false)) => Ok(HookControl::Stop),
+                            // KeyboardInterrupt, SystemExit, the SIGTERM handler's exception: a
+                            // signal's handler ran inside the callback; stop with a checkpoint.
+                            Ok(Err(e)) if !e.is_instance_of::<PyException>(py) => {
+                                stop.store(true, Ordering::SeqCst);
+                                signal = Some(e);
+                                Ok(HookControl::Continue)
+                            }
+                            Ok(Err(e)) => {
+                                let message = e.to_string();
+                                callback_error = Some(e);
+                                Err(format!("the callback raised {message}"))
+                            }
+                            Err(payload) => {
+                                let message = format!("the callback panicked: {}", panic_message(payload.as_ref()));
+                                callback_error = Some(PyRuntimeError::new_err(message.clone()));
+                                Err(message)
+                            }
                         }
-                    });
+                    };
+                    exchange.answer(answer);
                 }
                 issue_warnings(py, &mut signal);
                 if signal.is_none()

@@ -5,7 +5,11 @@ run continuable; an exception propagates with the last checkpoint intact; bc3's 
 EvalCallback, CheckpointCallback and stopping callbacks behave as SB3's. With SB3 installed,
 its own callbacks run unchanged (skipped where it is not)."""
 
+import csv
+import os
+import signal
 import threading
+import time
 
 import gymnasium
 import numpy as np
@@ -25,7 +29,7 @@ class Recorder(BaseCallback):
 
     def __init__(self, stop_at=None, probe=None):
         super().__init__()
-        self.calls, self.steps, self.probes = [], [], []
+        self.calls, self.steps, self.probes, self.rollout_starts = [], [], [], []
         self.stop_at, self.probe = stop_at, probe
 
     def _on_training_start(self):
@@ -33,6 +37,7 @@ class Recorder(BaseCallback):
 
     def _on_rollout_start(self):
         self.calls.append("rollout_start")
+        self.rollout_starts.append(self.model.num_timesteps)
 
     def _on_step(self):
         self.calls.append("step")
@@ -55,6 +60,7 @@ def test_the_protocol_is_called_in_sb3s_order_and_number(out):
     assert recorder.calls[0] == "training_start" and recorder.calls[-1] == "training_end"
     assert recorder.calls[1:-1] == ["rollout_start", "step", "rollout_end"] * 120
     assert recorder.steps == [(n, n, n) for n in range(1, 121)]
+    assert recorder.rollout_starts == list(range(120))  # before each rollout's step, as SB3
     assert recorder.model is model and recorder.logger is model.logger
     # A second learn adds steps; with reset_num_timesteps=False the count goes on.
     again = Recorder()
@@ -175,6 +181,7 @@ def test_max_episodes_every_n_timesteps_and_a_function_returning_false(out):
 
 def test_callback_records_reach_the_tensorboard_log(out, tmp_path):
     pytest.importorskip("tensorboardX")
+    pytest.importorskip("tensorboard")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     class Record(BaseCallback):
@@ -193,6 +200,44 @@ def test_callback_records_reach_the_tensorboard_log(out, tmp_path):
     assert [(e.step, e.value) for e in events.Scalars("custom/calls")] == [(40, 40.0), (80, 80.0)]
 
 
+def test_what_callbacks_record_is_dumped_every_log_interval_episodes(out, tmp_path):
+    """SB3's `_dump_logs`: no dump by hand, the values go to TensorBoard at each
+    `log_interval`-th episode end (Pendulum's are at 200, 400, ... steps)."""
+    pytest.importorskip("tensorboardX")
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    class Record(BaseCallback):
+        def _on_step(self):
+            self.logger.record("custom/calls", self.n_calls)
+            return True
+
+    model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, tensorboard_log=tmp_path, **TINY)
+    model.learn(650, callback=Record(), log_interval=2)
+    events = EventAccumulator(str(tmp_path / "SAC_1"))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("custom/calls")] == [(400, 400.0)]
+
+
+def test_ctrl_c_inside_a_callback_stops_with_a_checkpoint(out):
+    """A signal's handler runs inside the callback (the calling thread's Python code): the run
+    still stops at that step with its checkpoint, and KeyboardInterrupt is raised."""
+    model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, **TINY)
+
+    class Interrupt(BaseCallback):
+        def _on_step(self):
+            if self.n_calls == 70:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler runs here, in the callback
+            return True
+
+    with pytest.raises(KeyboardInterrupt):
+        model.learn(500, callback=Interrupt())
+    assert model.bc3_timesteps == 70
+    model.learn(30, reset_num_timesteps=False)
+    assert model.bc3_timesteps == 100
+
+
 def test_the_agent_is_lent_only_while_a_callback_runs(out):
     """While a callback runs (and waits), any thread may use the model, one at a time; between
     callbacks, while the trainer runs, another thread gets the busy error."""
@@ -200,7 +245,8 @@ def test_the_agent_is_lent_only_while_a_callback_runs(out):
     inside, outside, started = [], [], threading.Event()
 
     def poll_between_callbacks():
-        started.wait()
+        if not started.wait(timeout=60):
+            return
         for _ in range(100_000):
             try:
                 model.predict(np.zeros(3))
@@ -208,7 +254,7 @@ def test_the_agent_is_lent_only_while_a_callback_runs(out):
                 outside.append(str(e))
                 return
 
-    poller = threading.Thread(target=poll_between_callbacks)
+    poller = threading.Thread(target=poll_between_callbacks, daemon=True)
     poller.start()
 
     class Probe(BaseCallback):
@@ -221,7 +267,7 @@ def test_the_agent_is_lent_only_while_a_callback_runs(out):
             return True
 
     model.learn(3000, callback=Probe())
-    poller.join()
+    poller.join(timeout=60)
     assert len(inside) == 1 and inside[0].shape == (1,)
     assert len(outside) == 1 and "busy" in outside[0], outside
 
@@ -235,7 +281,10 @@ def test_sb3s_own_callbacks_run_unchanged(out, tmp_path):
             self.logger.record("custom/n", self.n_calls)
             return True
 
+    from stable_baselines3.common.logger import configure
+
     model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, **TINY)
+    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))  # SB3's own logger
     stop = sb3.StopTrainingOnRewardThreshold(reward_threshold=-1e9)
     evaluate = sb3.EvalCallback(Monitor(gymnasium.make("Pendulum-v1")), callback_on_new_best=stop,
                                 n_eval_episodes=2, eval_freq=90, best_model_save_path=tmp_path,
@@ -247,6 +296,10 @@ def test_sb3s_own_callbacks_run_unchanged(out, tmp_path):
                                                                   "rl_model_80_steps.zip"]
     assert SAC.load(tmp_path / "ck" / "rl_model_80_steps.zip").predict(np.zeros(3))[0].shape == (1,)
     assert (tmp_path / "best_model.bc3model").is_file()
+    # EvalCallback's dump at step 90 wrote its values and Mine's through SB3's logger.
+    rows = list(csv.DictReader(open(tmp_path / "log" / "progress.csv")))
+    assert [(r["custom/n"], r["time/total_timesteps"]) for r in rows] == [("90", "90")]
+    assert float(rows[0]["eval/mean_reward"]) == evaluate.last_mean_reward
     # bc3's native Pendulum continues its episode across learns (SB3 would reset it): the
     # episode that began at step 0 ends 110 steps into this learn.
     model.learn(1000, callback=sb3.StopTrainingOnMaxEpisodes(max_episodes=1))

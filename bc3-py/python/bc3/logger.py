@@ -3,7 +3,8 @@ that a callback's `self.logger.record("custom/x", v)` works as under SB3.
 
 `dump(step)` prints SB3's console table when the model's `verbose >= 1` and writes the numeric
 values to the model's TensorBoard run when `tensorboard_log` is set, except keys recorded with
-`exclude` naming the format ("stdout", "tensorboard"), as SB3's `Logger` does; then it forgets
+`exclude` naming the format ("stdout" or "log" for the table, "tensorboard"), as SB3's
+`Logger` does; then it forgets
 them. Values recorded with `record_mean` are averaged over their calls since the last dump.
 """
 
@@ -37,7 +38,8 @@ class Logger:
     def dump(self, step=0):
         """Writes the values kept since the last dump (the table, TensorBoard), then forgets them."""
         if self._stdout and self._table is not None:
-            shown = {k: v for k, v in self.name_to_value.items() if "stdout" not in self.name_to_excluded[k]}
+            shown = {k: v for k, v in self.name_to_value.items()
+                     if not {"stdout", "log"} & set(self.name_to_excluded[k])}
             if shown:
                 print(self._table(shown))
         if self._tensorboard is not None:

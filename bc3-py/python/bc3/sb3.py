@@ -127,11 +127,11 @@ class _StepDriver:
                        "action_noise": getattr(model, "action_noise", None),
                        "learning_starts": model.learning_starts, "replay_buffer": None,
                        "num_collected_steps": 0, "num_collected_episodes": 0,
-                       "continue_training": True}
+                       "continue_training": True, "env": model.get_env()}
+        self._total_timesteps, self._log_interval = total_timesteps, log_interval
 
     def __call__(self, step, action, reward, terminated, truncated, next_obs, obs, episode, info):
         callback, model = self.callback, self.model
-        callback.on_rollout_start()
         done = bool(terminated or truncated)
         info = dict(info)
         if done:
@@ -157,7 +157,13 @@ class _StepDriver:
                 model.ep_success_buffer.append(info["is_success"])
             model._episode_num += 1
             self.locals["num_collected_episodes"] = 1
+            # SB3's `_dump_logs` every `log_interval` episodes: what callbacks recorded goes out.
+            if self._log_interval is not None and model._episode_num % self._log_interval == 0:
+                model.logger.dump(step=model.num_timesteps)
         callback.on_rollout_end()
+        # The next rollout starts before its step, as SB3's (none after the last).
+        if model.num_timesteps < self._total_timesteps:
+            callback.on_rollout_start()
         return True
 
 
@@ -349,7 +355,7 @@ class _OffPolicyAlgorithm:
         `tensorboard_log`, SB3's TensorBoard scalars are written while it trains
         (bc3.tensorboard), every `log_interval` episodes, in `<tensorboard_log>/<tb_log_name>_<N>`
         (`tb_log_name` defaults to the class name, as SB3's), with what callbacks record on
-        `self.logger`. With verbose >= 1 and `log_interval` not None, SB3's table is printed when
+        `self.logger` (dumped every `log_interval` episodes, as SB3's `_dump_logs`). With verbose >= 1 and `log_interval` not None, SB3's table is printed when
         learn ends (bc3's trainer runs in Rust: no table every `log_interval` episodes)."""
         agent = self._require_agent()
         if self.env is None:
@@ -376,6 +382,8 @@ class _OffPolicyAlgorithm:
                 callback.init_callback(self)
                 driver = _StepDriver(self, callback, self._total_timesteps, log_interval, name)
                 callback.on_training_start(driver.locals, globals())
+                if total > 0:
+                    callback.on_rollout_start()
             if total > 0:
                 agent.learn(start + total, progress_bar=bool(progress_bar), rerun="off",
                             step_callback=driver)
