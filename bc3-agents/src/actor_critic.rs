@@ -4,7 +4,11 @@
 
 use bc3_core::phase::{Phase, timed};
 use bc3_core::seeding::{self, Stream};
-use bc3_core::{Aggregate, BoxSpace, NamedTensor, PolicyShape, ReplayBuffer, TakeWeights};
+use std::collections::BTreeMap;
+
+use bc3_core::{
+    Aggregate, BoxSpace, NamedTensor, NamedTensorError, PolicyShape, ReplayBuffer, TakeWeights, load_named_tensors,
+};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
@@ -55,6 +59,11 @@ pub trait Family: Sized + Send {
 
     /// The online actor's parameters under `actor.*`.
     fn actor_tensors(&self) -> Vec<NamedTensor>;
+
+    /// Sets the online actor's parameters named in `given` (checked against
+    /// [`Family::actor_tensors`] by the caller), refreshing its acting copy; its target, if
+    /// any, stays (it follows by Polyak averaging).
+    fn load_actor_tensors(&mut self, given: &BTreeMap<String, &NamedTensor>) -> Result<(), NamedTensorError>;
 
     /// Entropy temperature of the soft return (0 without entropy).
     fn entropy_coef(&self) -> f64;
@@ -165,6 +174,31 @@ impl<F: Family> Agent for ActorCritic<F> {
         out.extend(bc3_core::named_tensors("critic", &self.shared.critics.online));
         out
     }
+
+    fn load_named_tensors(&mut self, tensors: &[NamedTensor]) -> Result<(), NamedTensorError> {
+        let given: BTreeMap<String, &NamedTensor> = tensors.iter().map(|t| (t.name.clone(), t)).collect();
+        // Everything is checked before anything is set, so a refused call changes nothing.
+        let current: BTreeMap<String, NamedTensor> =
+            self.named_tensors().into_iter().map(|t| (t.name.clone(), t)).collect();
+        let unknown: Vec<String> = given.keys().filter(|n| !current.contains_key(*n)).cloned().collect();
+        if !unknown.is_empty() {
+            return Err(NamedTensorError::Unknown(unknown));
+        }
+        for (name, new) in &given {
+            let expected = &current[name].shape;
+            if &new.shape != expected {
+                return Err(NamedTensorError::Shape {
+                    name: name.clone(),
+                    given: new.shape.clone(),
+                    expected: expected.clone(),
+                });
+            }
+        }
+        let (online, _) = load_named_tensors("critic", self.shared.critics.online.clone(), &given)?;
+        self.family.load_actor_tensors(&given)?;
+        self.shared.critics.online = online;
+        Ok(())
+    }
 }
 
 /// A trained actor: the autodiff module, its no-autodiff acting copy (refreshed after every
@@ -215,6 +249,14 @@ impl<A: Module + TakeWeights> TrainedActor<A> {
     /// The online actor's parameters under `actor.*`.
     pub fn tensors(&self) -> Vec<NamedTensor> {
         bc3_core::named_tensors("actor", &self.online)
+    }
+
+    /// Sets the online actor's parameters named `actor.*` in `given`, then its acting copy.
+    pub fn load_tensors(&mut self, given: &BTreeMap<String, &NamedTensor>) -> Result<(), NamedTensorError> {
+        let (online, _) = load_named_tensors("actor", self.online.clone(), given)?;
+        self.online = online;
+        self.eval = self.online.valid();
+        Ok(())
     }
 }
 

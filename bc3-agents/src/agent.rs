@@ -163,6 +163,11 @@ pub trait Agent: Send {
     /// The actor's (`actor.*`) and the online critics' (`critic.*`) parameters by path, for
     /// export to other frameworks (`bc3-bench export`).
     fn named_tensors(&self) -> Vec<bc3_core::NamedTensor>;
+
+    /// Sets the parameters named in `tensors` (names and shapes as [`Agent::named_tensors`]
+    /// gives them; the others, the targets and the optimisers' moments stay). A refused call
+    /// (an unknown name, a wrong shape, a non-finite value) changes nothing.
+    fn load_named_tensors(&mut self, tensors: &[bc3_core::NamedTensor]) -> Result<(), bc3_core::NamedTensorError>;
 }
 
 /// `[n, values.len() / n]` f32 rows as a tensor on `device`.

@@ -7,7 +7,11 @@
 //!    Polyak for actor and critic targets.
 
 use bc3_core::phase::{Phase, timed};
-use bc3_core::{DeterministicActor, NamedTensor, PolicyShape, ReplayBuffer, TakeWeights, soft_update};
+use std::collections::BTreeMap;
+
+use bc3_core::{
+    DeterministicActor, NamedTensor, NamedTensorError, PolicyShape, ReplayBuffer, TakeWeights, soft_update,
+};
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor};
@@ -129,6 +133,10 @@ impl Family for Deterministic {
 
     fn actor_tensors(&self) -> Vec<NamedTensor> {
         self.actor.tensors()
+    }
+
+    fn load_actor_tensors(&mut self, given: &BTreeMap<String, &NamedTensor>) -> Result<(), NamedTensorError> {
+        self.actor.load_tensors(given)
     }
 
     fn entropy_coef(&self) -> f64 {

@@ -8,7 +8,9 @@
 //! 4. targets: Polyak towards the critics.
 
 use bc3_core::phase::{Phase, time, timed};
-use bc3_core::{NamedTensor, PolicyShape, ReplayBuffer, SquashedGaussianActor};
+use std::collections::BTreeMap;
+
+use bc3_core::{NamedTensor, NamedTensorError, PolicyShape, ReplayBuffer, SquashedGaussianActor};
 use burn::module::{Module, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -199,6 +201,10 @@ impl Family for Stochastic {
 
     fn actor_tensors(&self) -> Vec<NamedTensor> {
         self.actor.tensors()
+    }
+
+    fn load_actor_tensors(&mut self, given: &BTreeMap<String, &NamedTensor>) -> Result<(), NamedTensorError> {
+        self.actor.load_tensors(given)
     }
 
     fn entropy_coef(&self) -> f64 {

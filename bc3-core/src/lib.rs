@@ -53,7 +53,7 @@ pub use device::{cpu_devices, device_by_name};
 pub use ensemble::{CriticEnsemble, CriticEnsembleConfig, EnsembleLinear};
 pub use env::{Action, BodyPose, BoxSpace, Env, EnvError, GeomKind, GeomShape, RewardTerms, SimState, Step};
 pub use kernels::fused_adam::FusedAdam;
-pub use named_tensors::{NamedTensor, named_tensors};
+pub use named_tensors::{NamedTensor, NamedTensorError, load_named_tensors, named_tensors};
 pub use polyak::soft_update;
 pub use replay::{BaggingMode, Batch, ReplayBuffer, SampleIndices, Transition};
 pub use take_weights::TakeWeights;

@@ -18,9 +18,9 @@ use bc3_agents::{Agent, AgentBuilder, Checkpoint, HookControl, Provenance, RunCo
 use bc3_bench::session::{
     RerunMode, RunDir, RunLock, SessionOptions, Stopped, panic_message, this_build, train_session, with_threads,
 };
-use bc3_core::{BoxSpace, Env, device_by_name, write_atomic};
+use bc3_core::{BoxSpace, Env, NamedTensor, device_by_name, write_atomic};
 use bc3_envs::{EnvOptions, make};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyException, PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -662,6 +662,35 @@ impl Learner {
             }),
             borrowed: Mutex::new(None),
         })
+    }
+
+    /// The actor's (`actor.*`) and online critics' (`critic.*`) parameters: name -> float32
+    /// array of the parameter's shape (burn's `Linear` weights are `[in, out]`).
+    fn parameters<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let tensors = self.access()?.agent().named_tensors();
+        let out = PyDict::new(py);
+        for t in tensors {
+            out.set_item(&t.name, PyArray1::from_vec(py, t.data).reshape(t.shape)?)?;
+        }
+        Ok(out)
+    }
+
+    /// Sets the parameters given as `(name, shape, values)` (names and shapes as `parameters`
+    /// gives them); the others, the target networks and the optimisers' moments stay. A refused
+    /// call (an unknown name, a wrong shape, a non-finite value) changes nothing.
+    fn set_parameters(&self, tensors: Vec<(String, Vec<usize>, PyReadonlyArray1<'_, f32>)>) -> PyResult<()> {
+        let tensors: Vec<NamedTensor> = tensors
+            .into_iter()
+            .map(|(name, shape, values)| NamedTensor {
+                name,
+                shape,
+                data: values.as_array().to_vec(),
+            })
+            .collect();
+        self.access()?
+            .agent()
+            .load_named_tensors(&tensors)
+            .map_err(|e| PyValueError::new_err(format!("set_parameters: {e}")))
     }
 
     /// Env steps trained so far.

@@ -180,8 +180,9 @@ def test_refused_arguments_raise_naming_them(cls, kwargs, error, name, out):
 
 
 def test_refused_env_device_and_methods(out):
-    with pytest.raises(NotImplementedError, match="env"):
-        SAC("MlpPolicy", gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("Pendulum-v1")]))
+    two = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("Pendulum-v1")] * 2)
+    with pytest.raises(NotImplementedError, match="num_envs=2"):
+        SAC("MlpPolicy", two)
     try:
         SAC("MlpPolicy", "Pendulum-v1", device="cuda", bc3_out=out)  # a build with the CUDA backend
     except ValueError as e:
@@ -190,9 +191,6 @@ def test_refused_env_device_and_methods(out):
     model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, **TINY)
     with pytest.raises(TypeError, match="callback=42"):
         model.learn(10, callback=42)
-    for method in (model.get_parameters, lambda: model.set_parameters({})):
-        with pytest.raises(NotImplementedError, match="parameters"):
-            method()
     path = model.save(out / "m")
     with pytest.raises(NotImplementedError, match="learning_rate"):
         SAC.load(path, learning_rate=1e-4)
@@ -305,3 +303,72 @@ def test_sac_with_sb3_defaults_learns_gymnasium_pendulum(tmp_path):
     model.learn(10_000)
     assert model.num_timesteps == 10_000
     assert evaluate(model) >= -400
+
+
+def test_a_vector_env_of_one_is_trained_on_as_its_env(out):
+    """Gymnasium's SyncVectorEnv of one env: bc3 steps that env (the same transitions), and
+    get_env gives back the vector env, as SB3's does."""
+    vec = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("Pendulum-v1")])
+    model = SAC("MlpPolicy", vec, bc3_out=out, **TINY).learn(120)
+    assert model.get_env() is vec and model.env is vec.envs[0]
+    assert model.num_timesteps == 120
+    assert 'env = "Pendulum-v1"' in model.bc3_config
+
+
+def test_sb3s_make_vec_env_of_one_is_taken_and_wrappers_refused(out):
+    env_util = pytest.importorskip("stable_baselines3.common.env_util")
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    vec = env_util.make_vec_env("Pendulum-v1", n_envs=1)
+    model = SAC("MlpPolicy", vec, bc3_out=out, **TINY).learn(60)
+    assert model.get_env() is vec and model.num_timesteps == 60
+    for refused in (env_util.make_vec_env("Pendulum-v1", n_envs=2), VecNormalize(vec)):
+        with pytest.raises(NotImplementedError, match="VecNormalize"):
+            SAC("MlpPolicy", refused, bc3_out=out, **TINY)
+
+
+@pytest.mark.parametrize("cls", [SAC, TD3])
+def test_get_and_set_parameters_move_a_policy_between_models(cls, out, tmp_path):
+    """get_parameters gives the networks as arrays; set_parameters on a fresh model of the same
+    shape makes it act as the trained one; every bad input is refused naming it, changing
+    nothing."""
+    trained = cls("MlpPolicy", "Pendulum-v1", bc3_out=out, seed=1, **TINY).learn(150)
+    params = trained.get_parameters()
+    assert list(params) == ["policy"]
+    policy = params["policy"]
+    assert {n.split(".")[0] for n in policy} == {"actor", "critic"}
+    assert all(a.dtype == np.float32 for a in policy.values())
+    # burn's [in, out] layers: 3 observations to 8 units; the 2 critics stacked ([K, in, out]),
+    # reading the observation and the action.
+    assert policy["actor.net.layers.0.weight"].shape == (3, 8)
+    assert policy["critic.layers.0.weight"].shape == (2, 4, 8)
+    obs = np.array([[0.1, 0.9, -0.3], [-0.7, 0.2, 1.5], [1.0, 0.0, 0.0]])
+    fresh = cls("MlpPolicy", "Pendulum-v1", bc3_out=out, seed=2, **TINY)
+    assert not np.array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
+    fresh.set_parameters(params)
+    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0],
+                                  trained.predict(obs, deterministic=True)[0])
+    for name, array in fresh.get_parameters()["policy"].items():
+        np.testing.assert_array_equal(array, policy[name])
+    # From a saved model's file, and a partial set with exact_match=False.
+    other = cls("MlpPolicy", "Pendulum-v1", bc3_out=out, seed=3, **TINY)
+    other.set_parameters(trained.save(tmp_path / "trained"))
+    np.testing.assert_array_equal(other.predict(obs, deterministic=True)[0],
+                                  trained.predict(obs, deterministic=True)[0])
+    name = sorted(policy)[0]
+    other.set_parameters({"policy": {name: np.zeros_like(policy[name])}}, exact_match=False)
+    assert not other.get_parameters()["policy"][name].any()
+    # Refused, and nothing changed.
+    before = fresh.get_parameters()["policy"]
+    bad = [({"policy": {**policy, "actor.nope": np.zeros(2)}}, ValueError, "actor.nope"),
+           ({"policy": {**policy, name: np.zeros((5, 5))}}, ValueError, "shape"),
+           ({"policy": {**policy, name: np.full(policy[name].shape, np.nan)}}, ValueError, "NaN"),
+           ({"policy": {name: policy[name]}}, ValueError, "exact_match"),
+           ({**params, "actor.optimizer": {}}, NotImplementedError, "actor.optimizer"),
+           (42, TypeError, "int")]
+    for given, error, says in bad:
+        with pytest.raises(error, match=says):
+            fresh.set_parameters(given)
+    for n, array in fresh.get_parameters()["policy"].items():
+        np.testing.assert_array_equal(array, before[n])
+

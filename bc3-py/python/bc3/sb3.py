@@ -206,7 +206,7 @@ class _OffPolicyAlgorithm:
         arguments = dict(bound.arguments)
         _require("policy", arguments.pop("policy"), ("MlpPolicy",),
                  "bc3's networks are MLPs on 1-D Box observations")
-        self._use_env(*_resolve_env(arguments.pop("env")))
+        self._take_env(arguments.pop("env"))
         setup = arguments.pop("_init_setup_model")
         self._bc3_out = arguments.pop("bc3_out")
         self._bc3_threads = _integer("bc3_threads", arguments.pop("bc3_threads"))
@@ -511,7 +511,7 @@ class _OffPolicyAlgorithm:
             path = path.with_suffix(MODEL_SUFFIX)
         kwargs = {"device": _device(device), "threads": model._bc3_threads}
         if env is not None:
-            model._use_env(*_resolve_env(env))
+            model._take_env(env)
             kwargs.update(model._env_kwargs())
             kwargs["run_dir"] = str(model._new_run_dir(f"{cls._preset}-{model._env_name()}-loaded"))
         learner = _bc3.Learner.load(str(path), **kwargs)
@@ -520,6 +520,14 @@ class _OffPolicyAlgorithm:
             raise ValueError(f"{path} holds a {saved} model: load it with {str(saved).upper()}.load")
         model._attach(learner)
         return model
+
+    def _take_env(self, given):
+        """Takes `given` (an env, an id, or a vector env of one) as the model's env."""
+        env, native_id = _resolve_env(given)
+        self._use_env(env, native_id)
+        self._given_vec_env = given if hasattr(given, "num_envs") else None
+
+    _given_vec_env = None
 
     def _use_env(self, env, native_id):
         """Takes `env` (and its spaces) as the model's env."""
@@ -531,12 +539,15 @@ class _OffPolicyAlgorithm:
         return self._native_id or _env_id(self.env)
 
     def get_env(self):
-        """The env the model trains on: where Stable-Baselines3 is loaded (its callbacks, its
+        """The env the model trains on: the vector env of one it was given, if so; where
+        Stable-Baselines3 is loaded (its callbacks, its
         `evaluate_policy`), a `DummyVecEnv` over that env object, as SB3's `get_env` gives
         (its callbacks read `training_env.num_envs`); else the Gymnasium env itself. None for a
         model loaded without an env."""
         if self.env is None:
             return None
+        if self._given_vec_env is not None:
+            return self._given_vec_env
         vec_env = sys.modules.get("stable_baselines3.common.vec_env")
         if vec_env is None:
             return self.env
@@ -564,6 +575,7 @@ class _OffPolicyAlgorithm:
                              f"{new_id}; bc3 continues a run on its own env (save, then load with "
                              "the new env)")
         self._use_env(new_env, native_id)
+        self._given_vec_env = env if hasattr(env, "num_envs") else None
         if trained:
             learner = self._new_learner(config, run_dir)
         else:
@@ -581,15 +593,49 @@ class _OffPolicyAlgorithm:
                                      threads=self._bc3_threads, **self._env_kwargs())
 
     def get_parameters(self):
-        """Not supported: the weights live in Rust (burn) and the extension does not expose
-        them as arrays."""
-        raise NotImplementedError("get_parameters: bc3's extension does not expose the weights "
-                                  "as arrays; use save() and load()")
+        """The networks' parameters as NumPy arrays, in SB3's layout `{"policy": {name: array}}`:
+        the actor's (`actor.*`) and the online critics' (`critic.*`) float32 arrays under bc3's
+        names (burn's `Linear` weights are `[in, out]`, SB3's torch ones `[out, in]`). The
+        target networks and the optimisers' states are not included (SB3 also gives
+        `actor.optimizer` and the like)."""
+        return {"policy": self._require_agent()._learner.parameters()}
 
     def set_parameters(self, load_path_or_dict, exact_match=True, device="auto"):
-        """Not supported (see `get_parameters`)."""
-        raise NotImplementedError("set_parameters: bc3's extension does not take weights as "
-                                  "arrays; use load()")
+        """Sets the networks' parameters from `get_parameters()`'s dict (arrays, or anything
+        `np.asarray` takes, torch tensors included) or from a saved model's file. With
+        `exact_match` every parameter must be given, as SB3's; without, the named ones are set.
+        The target networks and the optimisers' moments stay (the targets follow by Polyak
+        averaging). ValueError names an unknown or missing name, a wrong shape or a non-finite
+        value; nothing is set then."""
+        _device(device)
+        if isinstance(load_path_or_dict, (str, pathlib.PurePath)):
+            path = pathlib.Path(load_path_or_dict)
+            if not path.exists() and path.suffix == "":
+                path = path.with_suffix(MODEL_SUFFIX)
+            params = {"policy": _bc3.Learner.load(str(path)).parameters()}
+        elif isinstance(load_path_or_dict, dict):
+            params = load_path_or_dict
+        else:
+            raise TypeError(f"set_parameters: give get_parameters()'s dict or a model file's path, "
+                            f"not {type(load_path_or_dict).__name__}")
+        others = sorted(set(params) - {"policy"})
+        if others:
+            raise NotImplementedError(f"set_parameters: {', '.join(others)}: bc3 sets the networks "
+                                      "(\"policy\") only, not optimiser states")
+        policy = params.get("policy", {})
+        learner = self._require_agent()._learner
+        if exact_match:
+            missing = sorted(set(learner.parameters()) - set(policy))
+            if missing:
+                raise ValueError(f"set_parameters: exact_match=True and {', '.join(missing)} not "
+                                 "given (pass exact_match=False to set some)")
+        tensors = []
+        for name, value in policy.items():
+            if hasattr(value, "detach"):  # a torch tensor
+                value = value.detach().cpu().numpy()
+            array = np.ascontiguousarray(value, dtype=np.float32)
+            tensors.append((str(name), list(array.shape), array.reshape(-1)))
+        learner.set_parameters(tensors)
 
     @property
     def num_timesteps(self):

@@ -242,10 +242,27 @@ def _resolve_env(env):
 
         return gymnasium.make(env), None
     if hasattr(env, "num_envs"):
+        single = _only_env_of(env)
+        if single is not None:
+            return single, None
         raise NotImplementedError(
             f"env: a vectorized env ({type(env).__name__}, num_envs={env.num_envs}) is not "
-            "supported: bc3 steps one Gymnasium env; pass it (e.g. vec_env.envs[0])")
+            "supported: bc3 steps one Gymnasium env in this process (a DummyVecEnv or "
+            "SyncVectorEnv of one env is taken as that env); pass one env (e.g. vec_env.envs[0]), "
+            "or n_envs=1 without VecEnv wrappers such as VecNormalize")
     return env, None
+
+
+def _only_env_of(vec_env):
+    """The one env of an in-process vector env of one (SB3's `DummyVecEnv`, Gymnasium's
+    `SyncVectorEnv`): bc3 steps it itself, the same transitions the vector env would give.
+    None for anything else: more envs, envs in subprocesses, a VecEnv wrapper (VecNormalize
+    changes observations and rewards)."""
+    in_process = type(vec_env).__name__ in ("DummyVecEnv", "SyncVectorEnv")
+    envs = getattr(vec_env, "envs", None)
+    if in_process and vec_env.num_envs == 1 and isinstance(envs, (list, tuple)) and len(envs) == 1:
+        return envs[0]
+    return None
 
 
 def _device(device):

@@ -107,7 +107,7 @@ fn no_crate_has_an_import_circle_between_its_modules() {
 #[test]
 fn bc3_agents_modules_use_only_those_listed_before_them() {
     // lib.rs's reading order.
-    const ORDER: [&str; 15] = [
+    const ORDER: [&str; 16] = [
         "config",
         "provenance",
         "checkpoint",
@@ -122,6 +122,7 @@ fn bc3_agents_modules_use_only_those_listed_before_them() {
         "events",
         "rollout",
         "theory",
+        "step_hook",
         "trainer",
     ];
     let uses = module_uses(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../bc3-agents/src"));
