@@ -219,6 +219,32 @@ def test_what_callbacks_record_is_dumped_every_log_interval_episodes(out, tmp_pa
     assert [(e.step, e.value) for e in events.Scalars("custom/calls")] == [(400, 400.0)]
 
 
+@pytest.mark.parametrize("sb3", [False, True])
+def test_log_every_n_timesteps_writes_sb3s_rollout_scalars(sb3, out, tmp_path):
+    """`LogEveryNTimesteps` (bc3's, and SB3's where installed) calls `model.dump_logs()`:
+    `rollout/ep_rew_mean` over the episodes so far, at every n-th step (both give the same)."""
+    pytest.importorskip("tensorboardX")
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    if sb3:
+        log_every = pytest.importorskip("stable_baselines3.common.callbacks").LogEveryNTimesteps
+    else:
+        from bc3.callbacks import LogEveryNTimesteps as log_every
+    returns = []
+    model = SAC("MlpPolicy", "Pendulum-v1", bc3_out=out, tensorboard_log=tmp_path, **TINY)
+    keep = lambda l, g: returns.extend(i["episode"]["r"] for i in l["infos"] if "episode" in i) or True  # noqa: E731
+    model.learn(450, callback=[keep, log_every(n_steps=200)])
+    events = EventAccumulator(str(tmp_path / "SAC_1"))
+    events.Reload()
+    logged = [(e.step, e.value) for e in events.Scalars("rollout/ep_rew_mean")]
+    # At step 200 the first episode has just ended, but (as in SB3) on_step comes before the
+    # episode reaches ep_info_buffer: the mean is first written at 400, over that one episode.
+    assert [step for step, _ in logged] == [400]
+    np.testing.assert_allclose(logged[0][1], returns[0], rtol=1e-6)
+    assert "time/fps" in events.Tags()["scalars"]
+
+
 def test_ctrl_c_inside_a_callback_stops_with_a_checkpoint(out):
     """A signal's handler runs inside the callback (the calling thread's Python code): the run
     still stops at that step with its checkpoint, and KeyboardInterrupt is raised."""

@@ -28,7 +28,7 @@ import warnings
 import numpy as np
 
 __all__ = ["BaseCallback", "CallbackList", "CheckpointCallback", "ConvertCallback", "EvalCallback",
-           "EventCallback", "EveryNTimesteps", "StopTrainingOnMaxEpisodes",
+           "EventCallback", "EveryNTimesteps", "LogEveryNTimesteps", "StopTrainingOnMaxEpisodes",
            "StopTrainingOnNoModelImprovement", "StopTrainingOnRewardThreshold", "evaluate_policy"]
 
 
@@ -192,6 +192,17 @@ class EveryNTimesteps(EventCallback):
         if self.num_timesteps - self.last_time_trigger >= self.n_steps:
             self.last_time_trigger = self.num_timesteps
             return self._on_event()
+        return True
+
+
+class LogEveryNTimesteps(EveryNTimesteps):
+    """Calls `model.dump_logs()` every `n_steps` env steps (SB3's `LogEveryNTimesteps`)."""
+
+    def __init__(self, n_steps):
+        super().__init__(n_steps, callback=ConvertCallback(self._log_data))
+
+    def _log_data(self, _locals, _globals):
+        self.model.dump_logs()
         return True
 
 

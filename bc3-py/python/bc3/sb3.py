@@ -371,7 +371,8 @@ class _OffPolicyAlgorithm:
             self._episode_num = 0
         total = int(total_timesteps)
         self._total_timesteps = total + self.num_timesteps
-        began = time.monotonic()
+        began = self._learn_began = time.monotonic()
+        self._num_timesteps_at_start = self.num_timesteps
         name = type(self).__name__ if tb_log_name is None else str(tb_log_name)
         with self._tensorboard_log(name, reset_num_timesteps, log_interval, start) as board:
             if not self._custom_logger:
@@ -408,6 +409,28 @@ class _OffPolicyAlgorithm:
         self._custom_logger = True
 
     _custom_logger = False
+
+    def dump_logs(self):
+        """SB3's `dump_logs` (what its `LogEveryNTimesteps` calls): records `time/episodes`,
+        `rollout/ep_rew_mean` and `rollout/ep_len_mean` (over `ep_info_buffer`),
+        `rollout/success_rate`, `time/fps`, `time/time_elapsed` and `time/total_timesteps` on
+        `model.logger`, then dumps it at `num_timesteps`."""
+        began = getattr(self, "_learn_began", None)
+        if began is None or getattr(self, "ep_info_buffer", None) is None:
+            raise RuntimeError("dump_logs: call it during or after learn (SB3 needs its episode "
+                               "buffers too)")
+        elapsed = max(time.monotonic() - began, sys.float_info.epsilon)
+        logger = self.logger
+        logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if self.ep_info_buffer:
+            logger.record("rollout/ep_rew_mean", float(np.mean([e["r"] for e in self.ep_info_buffer])))
+            logger.record("rollout/ep_len_mean", float(np.mean([e["l"] for e in self.ep_info_buffer])))
+        logger.record("time/fps", int((self.num_timesteps - self._num_timesteps_at_start) / elapsed))
+        logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        if self.ep_success_buffer:
+            logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
+        logger.dump(step=self.num_timesteps)
 
     def get_vec_normalize_env(self):
         """None: bc3 trains on the env as given, with no VecNormalize (SB3's EvalCallback asks)."""
